@@ -1,0 +1,10 @@
+"""langwidere: muscle-driven facial animation on hierarchical B-spline heads, baked to OpenUSD.
+
+The numerical core (:mod:`lw_usd.hbspline`, :mod:`lw_usd.muscles`, :mod:`lw_usd.face`,
+:mod:`lw_usd.anim`) never imports ``pxr``; :mod:`lw_usd.usd` is the only adapter that does,
+and importing it registers the langwidere schema plugin with USD.
+"""
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]
