@@ -104,7 +104,9 @@ class Muscle:
                 raise MuscleError(f'muscle {n!r}: "{p}" must be finite, got {fv}')
             object.__setattr__(self, p, fv)
         if self.kind in ("fan", "triangular") and not 0.0 < self.angle < 180.0:
-            raise MuscleError(f'muscle {n!r}: "angle" must be in (0, 180) degrees, got {self.angle}')
+            raise MuscleError(
+                f'muscle {n!r}: "angle" must be in (0, 180) degrees, got {self.angle}'
+            )
         if self.width <= 0.0:
             raise MuscleError(f'muscle {n!r}: "width" must be > 0, got {self.width}')
         if self.kind == "sphincter" and self.width > 1.0:

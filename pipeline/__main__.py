@@ -1,0 +1,5 @@
+"""``python -m pipeline`` is ``lw``."""
+
+from pipeline.cli import entry
+
+entry()

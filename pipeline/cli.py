@@ -1,0 +1,105 @@
+"""The ``lw`` command: a thin dispatcher to the stage modules of :mod:`pipeline`.
+
+Imports are lazy: ``lw --help`` loads neither numpy nor pxr. Every stage module exposes
+``main(argv) -> int``; user errors (:class:`lw_usd.errors.LangwidereError`) end in one line on
+stderr and exit status 2 (a traceback only with ``--verbose``); internal errors exit 1.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+__all__ = ["main", "entry", "STAGES"]
+
+#: subcommand -> (module, one-line help)
+STAGES: dict[str, tuple[str, str]] = {
+    "demo": ("pipeline.demo", "build the default head, a performance, bake it and preview it"),
+    "head": ("pipeline.head", "create heads: 'lw head new -o FILE', 'lw head list'"),
+    "anim": ("pipeline.anim", "compile an animation script (or shortcuts) to an animation layer"),
+    "bake": ("pipeline.bake", "bake time-sampled points of a head under animation layers"),
+    "blendshapes": ("pipeline.blendshapes", "bake a UsdSkel blendshape rig"),
+    "preview": ("pipeline.preview", "render shaded preview frames of a shot to PNG/EXR"),
+    "validate": ("pipeline.validate", "check a USD file against USD and langwidere rules"),
+    "info": ("pipeline.info", "summarize a head, animation or shot file"),
+}
+
+_USAGE = """usage: lw [-h] [--version] [--verbose] COMMAND [ARGS ...]
+
+langwidere: muscle-driven facial animation on hierarchical B-spline heads, baked to OpenUSD.
+
+commands:
+{commands}
+
+options:
+  -h, --help     show this help and exit ('lw COMMAND --help' for a command)
+  --version      print the version and exit
+  --verbose      show tracebacks of errors
+"""
+
+
+def _usage() -> str:
+    width = max(len(n) for n in STAGES)
+    lines = [f"  {name:<{width}}  {help_}" for name, (_, help_) in STAGES.items()]
+    return _USAGE.format(commands="\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``lw`` with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verbose = False
+    while argv and argv[0].startswith("-"):
+        opt = argv.pop(0)
+        if opt in ("-h", "--help"):
+            sys.stdout.write(_usage())
+            return 0
+        if opt == "--version":
+            from lw_usd import __version__
+
+            print(f"lw (langwidere) {__version__}")
+            return 0
+        if opt == "--verbose":
+            verbose = True
+            continue
+        sys.stderr.write(f"lw: error: unknown option {opt!r}\n{_usage()}")
+        return 2
+    if not argv:
+        sys.stderr.write(_usage())
+        return 2
+    name, rest = argv[0], argv[1:]
+    if name not in STAGES:
+        sys.stderr.write(f"lw: error: unknown command {name!r}; valid: {', '.join(STAGES)}\n")
+        return 2
+    if verbose:
+        rest = ["--verbose", *rest] if "--verbose" not in rest else rest
+    return run_stage(STAGES[name][0], rest, verbose=verbose, prog=f"lw {name}")
+
+
+def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
+    """Import a stage module and run its ``main(argv)`` under the error contract."""
+    from lw_usd.errors import LangwidereError
+
+    verbose = verbose or "--verbose" in argv
+    try:
+        mod = importlib.import_module(module)
+        return int(mod.main(argv) or 0)
+    except LangwidereError as exc:
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{prog}: interrupted\n")
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+def entry() -> None:  # console script
+    sys.exit(main())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    entry()

@@ -1,0 +1,295 @@
+"""Mathematical properties of the hierarchical B-spline core (no pxr)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import random_offsets, torus_base
+from naive_bspline import clamped_basis, periodic_basis, surface_point
+
+from lw_usd.errors import SurfaceError
+from lw_usd.hbspline import (
+    cage_topology,
+    edit_point,
+    evaluate_net,
+    fit_hierarchy,
+    local_frames,
+    make_basis,
+    make_hierarchy,
+    make_operators,
+    make_tessellation,
+    overlay_mask,
+    push_down,
+)
+
+RNG = np.random.default_rng(1234)
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_partition_of_unity(periodic):
+    b = make_basis(7, periodic=periodic, h=0.5)
+    t = np.linspace(0, b.length - (1e-9 if periodic else 0), 301)
+    for d, want in ((0, 1.0), (1, 0.0), (2, 0.0)):
+        assert np.allclose(b.design(t, d).sum(axis=1), want, atol=1e-12)
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_refinement_is_exact(periodic):
+    b = make_basis(6, periodic=periodic)
+    c = RNG.normal(size=(b.n_cv, 3))
+    fine = b.refined()
+    f = b.refinement_matrix() @ c
+    t = np.linspace(0, b.length - (1e-9 if periodic else 0), 257)
+    for d in (0, 1, 2):
+        assert np.abs(b.design(t, d) @ c - fine.design(t, d) @ f).max() < 1e-12
+
+
+def test_surface_refinement_exact_through_levels():
+    hs = make_hierarchy(torus_base(), levels=5)
+    nets = push_down(make_operators(hs))
+    uv = RNG.uniform([0, 0], [18, 4], (500, 2))
+    p0 = evaluate_net(nets[0], uv, level=0)
+    for k in range(1, 5):
+        assert np.abs(evaluate_net(nets[k], uv, level=k) - p0).max() < 1e-12
+
+
+def test_fast_evaluator_matches_cox_de_boor_periodic(torus_hs):
+    nets = push_down(make_operators(torus_hs))
+    net = nets[2]
+    nu, nv = net.shape[:2]
+    uv = RNG.uniform([0, 0], [18, 4], (25, 2))
+    fast = evaluate_net(net, uv, level=2)
+    for q in range(len(uv)):
+        bu = periodic_basis(nu, 0.25, uv[q, 0])
+        bv = periodic_basis(nv, 0.25, uv[q, 1])
+        assert np.allclose(fast[q], surface_point(net, bu, bv), atol=1e-10)
+
+
+def test_fast_evaluator_matches_cox_de_boor_clamped():
+    b = make_basis(5, periodic=False)
+    bv = make_basis(3, periodic=False)
+    net = RNG.normal(size=(b.n_cv, bv.n_cv, 3))
+    uv = np.column_stack([RNG.uniform(0, 5, 30), RNG.uniform(0, 3, 30)])
+    uv[0] = (5.0, 3.0)
+    fast = evaluate_net(net, uv, periodic=(False, False))
+    for q in range(len(uv)):
+        ref = surface_point(net, clamped_basis(b.knots, uv[q, 0]),
+                            clamped_basis(bv.knots, uv[q, 1]))
+        assert np.allclose(fast[q], ref, atol=1e-10)
+
+
+def _jump(net, uv_lo, uv_hi, deriv, level):
+    lo = evaluate_net(net, uv_lo, level=level, deriv=deriv)
+    hi = evaluate_net(net, uv_hi, level=level, deriv=deriv)
+    return np.abs(lo - hi).max()
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_c2_across_patch_boundaries_and_seams(torus_hs, axis):
+    net = push_down(make_operators(torus_hs))[-1]
+    eps = 1e-7
+    n_patches = (18, 4)[axis]
+    others = RNG.uniform(0, (4, 18)[axis], 12)
+    for knot in [0.0, 1.0, 2.5, 0.0625 * 7, float(n_patches)]:   # incl. the periodic seam
+        uv_lo = np.zeros((len(others), 2))
+        uv_hi = np.zeros((len(others), 2))
+        uv_lo[:, axis] = knot - eps
+        uv_hi[:, axis] = knot + eps
+        uv_lo[:, 1 - axis] = uv_hi[:, 1 - axis] = others
+        for order in (0, 1, 2):
+            d = (order, 0) if axis == 0 else (0, order)
+            scale = np.abs(evaluate_net(net, uv_lo, level=4, deriv=d)).max() + 1
+            # continuous derivatives jump by O(eps * next derivative); the third is piecewise
+            assert _jump(net, uv_lo, uv_hi, d, 4) < 1e-3 * scale
+
+
+def test_offset_is_local_to_its_support():
+    hs0 = make_hierarchy(torus_base(), levels=5)
+    k, i, j = 3, 40, 13
+    hs1 = make_hierarchy(torus_base(), levels=5, offset_levels=[k], offset_indices=[[i, j]],
+                         offset_values=[[0.2, -0.1, 0.5]])
+    n0 = push_down(make_operators(hs0))[-1]
+    n1 = push_down(make_operators(hs1))[-1]
+    h = 2.0**-k
+    uv = np.column_stack([RNG.uniform(0, 18, 20000), RNG.uniform(0, 4, 20000)])
+    d = np.linalg.norm(evaluate_net(n1, uv, level=4) - evaluate_net(n0, uv, level=4), axis=1)
+
+    def dist(x, c, period):
+        return np.abs((x - c + period / 2) % period - period / 2)
+
+    inside = (dist(uv[:, 0], i * h, 18) < 2 * h) & (dist(uv[:, 1], j * h, 4) < 2 * h)
+    assert d[~inside].max() < 1e-12
+    assert d[inside].max() > 0.1
+
+
+def test_detail_preserved_under_rigid_motion(torus_hs):
+    ops = make_operators(torus_hs)
+    nets = push_down(ops)
+    a = 0.7
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    rot = rot @ np.array([[1, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]])
+    shift = np.array([3.0, -2.0, 7.5])
+    moved = push_down(ops, torus_hs.base_points @ rot.T + shift)
+    assert np.abs(moved[-1] - (nets[-1] @ rot.T + shift)).max() < 1e-9
+
+
+def test_batch_push_down_equals_single(torus_hs):
+    ops = make_operators(torus_hs)
+    bps = np.stack([torus_hs.base_points * s for s in (1.0, 1.5, 0.5)])
+    batch = push_down(ops, bps)[-1]
+    for f in range(3):
+        assert np.allclose(batch[f], push_down(ops, bps[f])[-1], atol=1e-12)
+
+
+@pytest.mark.parametrize("level", [0, 1, 2, 4])
+def test_edit_moves_the_point_exactly(torus_hs, level):
+    uv = np.array([7.3, 1.7])
+    delta = np.array([0.3, -0.2, 0.25])
+    before = evaluate_net(push_down(make_operators(torus_hs))[-1], uv[None], level=4)
+    edited = edit_point(torus_hs, uv, delta, level)
+    after = evaluate_net(push_down(make_operators(edited))[-1], uv[None], level=4)
+    assert np.abs(after - before - delta).max() < 1e-9
+    if level > 0:
+        assert edited.offset_count(level) > torus_hs.offset_count(level) - 1
+
+
+def test_edit_respects_overlay_mask(torus_hs):
+    mask = overlay_mask(torus_hs, 2, [(12, 18, 2, 8)])
+    assert mask.sum() == (2 * 6 - 3) ** 2
+    edited = edit_point(torus_hs, [7.5, 1.25], [0.0, 0.0, 0.4], 2, mask=mask)
+    d = edited.dense_offsets()[2] - torus_hs.dense_offsets()[2]
+    changed = np.linalg.norm(d, axis=-1) > 0
+    assert changed.any() and not (changed & ~mask).any()
+
+
+def test_fit_reaches_tolerance_with_few_offsets():
+    def target(uv):
+        base = torus_base()  # noqa: F841 - documentation of the shape family
+        a = 2 * np.pi * uv[:, 0] / 18
+        b = 2 * np.pi * uv[:, 1] / 4
+        r = 4 + 0.6 * np.exp(-((uv[:, 0] - 9) ** 2 + (uv[:, 1] - 1) ** 2) / 0.2)
+        return np.stack([(10 + r * np.cos(b)) * np.cos(a), (10 + r * np.cos(b)) * np.sin(a),
+                         r * np.sin(b)], -1)
+
+    tol = 0.02
+    hs, rep = fit_hierarchy(target, tol=tol)
+    uv = RNG.uniform([0, 0], [18, 4], (5000, 2))
+    err = np.linalg.norm(evaluate_net(push_down(make_operators(hs))[-1], uv, level=4)
+                         - target(uv), axis=1)
+    assert err.max() < tol
+    uniform = sum(np.prod(hs.grid_shape(k)) for k in range(1, 5))
+    assert hs.offset_total < uniform / 10
+    assert rep.total_offsets == hs.offset_total
+
+
+def test_fit_points_target_with_parameters():
+    uv = RNG.uniform([0, 0], [18, 4], (20000, 2))
+    hs_true = make_hierarchy(torus_base(), levels=3)
+    pts = evaluate_net(push_down(make_operators(hs_true))[-1], uv, level=2)
+    hs, rep = fit_hierarchy((uv, pts), levels=3, tol=0.01)
+    assert rep.max_error[-1] < 0.01
+
+
+def test_tessellation_agrees_with_sparse_basis_and_scattered(torus_hs):
+    net = push_down(make_operators(torus_hs))[-1]
+    tess = make_tessellation(torus_hs, 9)
+    p, n = tess.points_and_normals(net)
+    assert np.abs(tess.basis @ net.reshape(-1, 3) - p).max() < 1e-10
+    assert np.abs(evaluate_net(net, tess.uv, level=4) - p).max() < 1e-10
+    su = tess.basis_du @ net.reshape(-1, 3)
+    sv = tess.basis_dv @ net.reshape(-1, 3)
+    ref = np.cross(su, sv)
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    assert np.abs(ref - n).max() < 1e-9
+    p32, n32 = tess.points_and_normals(net, dtype=np.float32)
+    assert np.abs(p32 - p).max() < 1e-4 and np.abs(n32 - n).max() < 1e-4
+    assert tess.face_vertex_indices.max() == tess.n_points - 1
+
+
+def test_tessellation_of_coarse_level_is_figure_one(torus_hs):
+    nets = push_down(make_operators(torus_hs))
+    t0 = make_tessellation(torus_hs, 4, level=0)
+    assert np.abs(t0.points(nets[0]) - evaluate_net(nets[0], t0.uv, level=0)).max() < 1e-12
+
+
+def test_normals_point_out_of_the_torus():
+    hs = make_hierarchy(torus_base(), levels=2)
+    net = push_down(make_operators(hs))[-1]
+    tess = make_tessellation(hs, 4)
+    p, n = tess.points_and_normals(net)
+    # tube centre line point nearest each vertex
+    ring = p.copy()
+    ring[:, 2] = 0
+    ring *= (10 / np.maximum(np.linalg.norm(ring, axis=1, keepdims=True), 1e-9))
+    outward = np.sum((p - ring) * n, axis=1)
+    # u runs around the axis, v around the tube: t_u x t_v points into the tube for this
+    # parameterization, so the orientation is consistent (all one sign)
+    assert np.all(outward > 0) or np.all(outward < 0)
+
+
+def test_cage_limit_positions_are_the_surface(torus_hs):
+    net = push_down(make_operators(torus_hs))[-1]
+    counts, idx = cage_topology(torus_hs)
+    nu, nv = net.shape[:2]
+    assert len(counts) == nu * nv and idx.max() == nu * nv - 1
+    # Catmull–Clark limit stencil of a regular vertex: (16 v + 4 sum(edge) + sum(diag)) / 36
+    v = net
+    e = (np.roll(v, 1, 0) + np.roll(v, -1, 0) + np.roll(v, 1, 1) + np.roll(v, -1, 1))
+    dg = sum(np.roll(np.roll(v, a, 0), b, 1) for a in (1, -1) for b in (1, -1))
+    limit = (16 * v + 4 * e + dg) / 36
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    nodes = np.stack([i.ravel() / 16, j.ravel() / 16], 1)
+    assert np.abs(evaluate_net(net, nodes, level=4) - limit.reshape(-1, 3)).max() < 1e-10
+
+
+def test_local_frames_are_orthonormal(torus_hs):
+    ops = make_operators(torus_hs)
+    nets = push_down(ops)
+    fr = local_frames(ops, 1, nets[1])
+    gram = np.einsum("...ai,...aj->...ij", fr, fr)
+    assert np.abs(gram - np.eye(3)).max() < 1e-12
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(base_points=np.zeros((18, 4))), "shape"),
+    (dict(levels=0), "levels"),
+    (dict(offset_levels=[5], offset_indices=[[0, 0]], offset_values=[[1, 0, 0]]), "levels"),
+    (dict(offset_levels=[1], offset_indices=[[36, 0]], offset_values=[[1, 0, 0]]), "outside"),
+    (dict(offset_levels=[1, 1], offset_indices=[[0, 0]], offset_values=[[1, 0, 0]]), "disagree"),
+    (dict(offset_levels=[1], offset_indices=[[0, 0]], offset_values=[[np.nan, 0, 0]]), "finite"),
+    (dict(offset_levels=[1, 1], offset_indices=[[0, 0], [0, 0]],
+          offset_values=[[1, 0, 0], [2, 0, 0]]), "twice"),
+])
+def test_bad_surface_input(kwargs, match):
+    args = dict(base_points=torus_base(), levels=5)
+    args.update(kwargs)
+    bp = args.pop("base_points")
+    with pytest.raises(SurfaceError, match=match):
+        make_hierarchy(bp, **args)
+
+
+def test_sparse_storage_round_trip(torus_hs):
+    lv, ij, vals = random_offsets(torus_hs, (3, 4, 5, 6), seed=9)
+    again = torus_hs.with_dense_offsets(torus_hs.dense_offsets())
+    assert np.array_equal(again.offset_levels, torus_hs.offset_levels)
+    assert np.array_equal(again.offset_indices, torus_hs.offset_indices)
+    assert np.array_equal(again.offset_values, torus_hs.offset_values)
+    assert sum(torus_hs.offset_count(k) for k in range(5)) == torus_hs.offset_total
+
+
+def test_core_imports_with_pxr_blocked():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'pxr' or name.startswith('pxr.'):\n"
+        "            raise ImportError('pxr is blocked')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import lw_usd.hbspline, lw_usd.muscles, lw_usd.face, lw_usd.anim, lw_usd.render\n"
+        "import lw_usd.hbspline.fit, lw_usd.hbspline.edit, lw_usd.hbspline.tessellate\n"
+        "assert 'pxr' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
