@@ -1,0 +1,135 @@
+"""Evaluate a head under a performance: the numerical heart of a bake (numpy only).
+
+``make_head_evaluator(head)`` precomputes the muscle rig and the tessellation once;
+``evaluate(...)`` turns a block of frames (activations, jaw, neck, gaze) into skin points,
+normals and extents and the rigid transforms of the eyes and teeth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lw_usd.errors import FaceError
+from lw_usd.face.model import Head
+from lw_usd.hbspline import Tessellation, cage_topology, make_tessellation
+from lw_usd.muscles import make_muscle_rig
+from lw_usd.muscles.pose import head_transform, jaw_transform, pose_eyes
+
+__all__ = ["HeadEvaluator", "make_head_evaluator", "FrameBlock", "FORMS"]
+
+FORMS = ("mesh", "cage")
+
+
+@dataclass(frozen=True)
+class FrameBlock:
+    """Baked values of consecutive frames.
+
+    points : (F, n, 3) float32, cm; normals : (F, n, 3) float32 or None (cage);
+    extent : (F, 2, 3) float32; transforms : part prim name -> (F, 4, 4) float64
+    (column-vector convention: ``p' = T @ [p, 1]``).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    extent: np.ndarray
+    transforms: dict
+
+
+@dataclass(frozen=True)
+class HeadEvaluator:
+    """A head's precomputed rig and tessellation (build with :func:`make_head_evaluator`)."""
+
+    head: Head = field(repr=False)
+    rig: object = field(repr=False)
+    tessellation: Tessellation | None = field(repr=False)
+    form: str
+
+    @property
+    def muscle_names(self) -> tuple[str, ...]:
+        return tuple(self.rig.muscle_names)
+
+    @property
+    def n_points(self) -> int:
+        if self.form == "cage":
+            nu, nv = self.head.surface.grid_shape(self.head.surface.levels - 1)
+            return nu * nv
+        return self.tessellation.n_points
+
+    def activation_matrix(self, muscles: Mapping[str, np.ndarray], n_frames: int) -> np.ndarray:
+        """(F, M) activations in the rig's muscle order; muscles not given are 0.
+
+        Names the head does not have are ignored (an animation may drive muscles a stylized
+        character lacks).
+        """
+        out = np.zeros((n_frames, len(self.muscle_names)))
+        for j, name in enumerate(self.muscle_names):
+            if name in muscles:
+                a = np.asarray(muscles[name], dtype=np.float64)
+                if a.shape != (n_frames,):
+                    raise FaceError(f"muscle {name!r}: expected {n_frames} activations, "
+                                    f"got shape {a.shape}")
+                out[:, j] = a
+        return out
+
+    def evaluate(self, activations: np.ndarray, jaw: np.ndarray, neck: np.ndarray,
+                 gaze: np.ndarray) -> FrameBlock:
+        """Bake a block of frames.
+
+        Parameters
+        ----------
+        activations : (F, M) float64 in [0, 1], rig order
+        jaw : (F,) degrees; neck : (F, 3) degrees; gaze : (F, 2) degrees
+        """
+        nets = self.rig.evaluate(activations, jaw, neck, gaze)       # (F, nu, nv, 3)
+        f = nets.shape[0]
+        if self.form == "cage":
+            pts = np.ascontiguousarray(nets.reshape(f, -1, 3), dtype=np.float32)
+            nrm = None
+        else:
+            n = self.tessellation.n_points
+            pts = np.empty((f, n, 3), np.float32)
+            nrm = np.empty((f, n, 3), np.float32)
+            self.tessellation.evaluate(nets, dtype=np.float32, out=(pts, nrm))
+        ext = np.stack([pts.min(axis=1), pts.max(axis=1)], axis=1)
+        return FrameBlock(pts, nrm, ext, self.part_transforms(jaw, neck, gaze))
+
+    def part_transforms(self, jaw: np.ndarray, neck: np.ndarray, gaze: np.ndarray) -> dict:
+        """Rigid transforms ``(F, 4, 4)`` of every separate part, by its binding."""
+        bones = self.head.bones
+        out = {}
+        eyes = None
+        for part in self.head.parts:
+            if part.binding == "skull":
+                out[part.name] = head_transform(bones, np.atleast_2d(neck))
+            elif part.binding == "jaw":
+                out[part.name] = jaw_transform(bones, np.atleast_1d(jaw), np.atleast_2d(neck))
+            else:
+                if eyes is None:
+                    eyes = pose_eyes(bones, np.atleast_2d(gaze), np.atleast_2d(neck))
+                out[part.name] = eyes[:, 0 if part.binding == "eye_L" else 1]
+        return out
+
+    def cage_topology(self) -> dict[str, np.ndarray]:
+        """Topology of the finest net as a Catmull–Clark cage, with its node parameters."""
+        hs = self.head.surface
+        counts, idx = cage_topology(hs)
+        nu, nv = hs.grid_shape(hs.levels - 1)
+        h = 2.0 ** -(hs.levels - 1)
+        i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+        st = np.stack([i.ravel() * h / hs.patch_dims[0], j.ravel() * h / hs.patch_dims[1]], 1)
+        return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st}
+
+
+def make_head_evaluator(head: Head, *, form: str = "mesh",
+                        samples_per_patch: int | None = None) -> HeadEvaluator:
+    """Precompute everything a bake of ``head`` needs (rig, tessellation)."""
+    if form not in FORMS:
+        raise FaceError(f"form: expected one of {', '.join(FORMS)}, got {form!r}")
+    rig = make_muscle_rig(head.surface, head.muscles, head.bones)
+    tess = None
+    if form == "mesh":
+        tess = make_tessellation(head.surface, samples_per_patch or head.samples_per_patch)
+    return HeadEvaluator(head, rig, tess, form)

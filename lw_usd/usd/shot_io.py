@@ -1,0 +1,349 @@
+"""Baked shots: time-sampled skin points, normals and extent, rigid-part transforms.
+
+A shot's root layer sublayers the animation layer(s) over the head asset and carries the
+baked values, so any USD application plays it without langwidere:
+
+- one chunk: the time samples live in the root layer;
+- several chunks (long or distributed bakes): each chunk is its own crate file with the time
+  samples of its frames, and the root layer stitches them with value clips (``Usd.ClipsAPI``)
+  anchored on the head prim, plus a clip manifest. A chunk can be recomputed alone.
+
+Authoring goes through the Sdf API (``Sdf.Layer.SetTimeSample`` on attribute specs), the fastest
+path pxr offers; every file is written to a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+import lw_usd
+from lw_usd.errors import OutputError
+from lw_usd.usd.schema import SCHEMA_VERSION
+from lw_usd.usd.stage_io import tf_errors
+
+__all__ = ["ChunkData", "write_chunk", "read_chunk_key", "write_shot", "CHUNK_KEY",
+           "write_floor_layer", "compose_layers", "ShotGeometry", "read_shot_geometry"]
+
+CHUNK_KEY = "langwidere:chunk"
+_VARYING = Sdf.VariabilityVarying
+_UNIFORM = Sdf.VariabilityUniform
+
+
+class ChunkData:
+    """The baked arrays of consecutive frames (plain container, numpy only).
+
+    Attributes
+    ----------
+    frames : (F,) float64 time codes
+    points : (F, n, 3) float32, cm
+    normals : (F, n, 3) float32 or None (cage form: none)
+    extent : (F, 2, 3) float32
+    transforms : dict prim name -> (F, 4, 4) float64 (rigid parts, row-vector USD convention)
+    """
+
+    def __init__(self, frames, points, normals, extent, transforms: Mapping[str, np.ndarray]):
+        self.frames = np.asarray(frames, dtype=np.float64)
+        self.points = points
+        self.normals = normals
+        self.extent = extent
+        self.transforms = dict(transforms)
+
+
+def _temp_beside(path: Path) -> Path:
+    return path.with_name(f".{path.stem}.{secrets.token_hex(6)}.tmp{path.suffix}")
+
+
+def _save_layer(layer: Sdf.Layer, target: Path) -> None:
+    tmp = _temp_beside(target)
+    try:
+        with tf_errors(str(target), OutputError):
+            if not layer.Export(os.fspath(tmp)):
+                raise OutputError(f"@{target}@: USD could not write the layer")
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise OutputError(f"@{target}@: {exc.strerror or exc}") from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    existing = Sdf.Layer.Find(os.fspath(target))
+    if existing is not None:
+        existing.Reload(True)
+
+
+def _over(layer: Sdf.Layer, path: Sdf.Path) -> Sdf.PrimSpec:
+    spec = layer.GetPrimAtPath(path)
+    if spec is None:
+        spec = Sdf.CreatePrimInLayer(layer, path)
+        spec.specifier = Sdf.SpecifierOver
+    return spec
+
+
+def _attr(prim: Sdf.PrimSpec, name: str, type_name, variability=_VARYING) -> Sdf.Path:
+    spec = prim.attributes.get(name)
+    if spec is None:
+        spec = Sdf.AttributeSpec(prim, name, type_name, variability)
+    return spec.path
+
+
+def _author_chunk(layer: Sdf.Layer, head: Sdf.Path, skin: str, data: ChunkData,
+                  interpolation_normals: str = UsdGeom.Tokens.vertex) -> None:
+    skin_spec = _over(layer, head.AppendChild(skin))
+    p_path = _attr(skin_spec, UsdGeom.Tokens.points, Sdf.ValueTypeNames.Point3fArray)
+    e_path = _attr(skin_spec, UsdGeom.Tokens.extent, Sdf.ValueTypeNames.Float3Array)
+    n_path = None
+    if data.normals is not None:
+        n_path = _attr(skin_spec, UsdGeom.Tokens.normals, Sdf.ValueTypeNames.Normal3fArray)
+    xf_paths = {}
+    for name in sorted(data.transforms):
+        spec = _over(layer, head.AppendChild(name))
+        order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)
+        layer.GetAttributeAtPath(order).default = Vt.TokenArray(["xformOp:transform"])
+        xf_paths[name] = _attr(spec, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d)
+    from_np = Vt.Vec3fArray.FromNumpy
+    for f, t in enumerate(data.frames.tolist()):
+        layer.SetTimeSample(p_path, t, from_np(data.points[f]))
+        if n_path is not None:
+            layer.SetTimeSample(n_path, t, from_np(data.normals[f]))
+        layer.SetTimeSample(e_path, t, from_np(data.extent[f]))
+        for name, path in xf_paths.items():
+            layer.SetTimeSample(path, t, Gf.Matrix4d(data.transforms[name][f].tolist()))
+
+
+def _author_blocks(layer: Sdf.Layer, head: Sdf.Path, skin: str,
+                   blocks: ChunkData | Iterable[ChunkData]) -> np.ndarray:
+    """Author one block or a stream of blocks (bounded memory); returns all frame codes."""
+    if isinstance(blocks, ChunkData):
+        blocks = (blocks,)
+    frames = []
+    for block in blocks:
+        _author_chunk(layer, head, skin, block)
+        frames.append(block.frames)
+    return np.concatenate(frames)
+
+
+def write_chunk(path: str | os.PathLike, blocks: ChunkData | Iterable[ChunkData], *,
+                head_prim: str = "/Head", skin: str = "Skin", key: str = "") -> Path:
+    """Write one chunk's time samples to a crate file (atomically); ``key`` identifies the
+    inputs it was computed from, so a resumed bake can tell a valid chunk from a stale one.
+    ``blocks`` may be a generator of consecutive blocks, so memory stays bounded."""
+    target = Path(os.fspath(path)).absolute()
+    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    frames = _author_blocks(layer, Sdf.Path(head_prim), skin, blocks)
+    layer.customLayerData = {CHUNK_KEY: {"key": key, "start": float(frames[0]),
+                                         "end": float(frames[-1]),
+                                         "frames": int(len(frames))},
+                             "langwidere:schemaVersion": SCHEMA_VERSION}
+    _save_layer(layer, target)
+    return target
+
+
+def read_chunk_key(path: str | os.PathLike, *, head_prim: str = "/Head", skin: str = "Skin"
+                   ) -> str | None:
+    """The key of a complete, readable chunk file, or None (missing, damaged, incomplete)."""
+    p = Path(os.fspath(path))
+    if not p.is_file():
+        return None
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(os.fspath(p))
+    except Exception:  # noqa: BLE001 - any failure to open means "recompute this chunk"
+        return None
+    if layer is None:
+        return None
+    info = dict(layer.customLayerData).get(CHUNK_KEY)
+    if not info:
+        return None
+    pts = Sdf.Path(head_prim).AppendChild(skin).AppendProperty(UsdGeom.Tokens.points)
+    if layer.GetNumTimeSamplesForPath(pts) != int(info.get("frames", -1)):
+        return None
+    return str(info.get("key", ""))
+
+
+def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike],
+               frames: np.ndarray, fps: float, chunks: Sequence[str | os.PathLike] = (),
+               inline: ChunkData | Iterable[ChunkData] | None = None,
+               head_prim: str = "/Head", skin: str = "Skin",
+               topology: Mapping[str, np.ndarray] | None = None,
+               provenance: Mapping[str, str] | None = None) -> Path:
+    """Write the shot's root layer.
+
+    Parameters
+    ----------
+    sublayers : strongest first (the animation layers, then the head asset); stored relative
+        to the shot's folder where possible
+    frames : (F,) the frame range's time codes (start and end become the stage's range)
+    chunks : chunk files in frame order, stitched with value clips (when ``inline`` is None)
+    inline : the time samples, authored in the root layer itself (single-chunk bakes)
+    topology : optional default-value overrides of the skin for the cage form
+        (``faceVertexCounts``, ``faceVertexIndices``, ``st``); normals are then blocked
+    """
+    target = Path(os.fspath(path)).absolute()
+    folder = target.parent
+    if not folder.is_dir():
+        raise OutputError(f"@{target}@: the folder {folder} does not exist")
+    layer = Sdf.Layer.CreateAnonymous(target.suffix or ".usd")
+
+    def rel(p) -> str:
+        p = Path(os.fspath(p)).absolute()
+        try:
+            return os.path.relpath(p, folder).replace(os.sep, "/")
+        except ValueError:
+            return os.fspath(p)
+
+    layer.subLayerPaths = [rel(p) for p in sublayers]
+    frames = np.asarray(frames, dtype=np.float64)
+    layer.startTimeCode = float(frames[0])
+    layer.endTimeCode = float(frames[-1])
+    layer.timeCodesPerSecond = float(fps)
+    layer.framesPerSecond = float(fps)
+    layer.defaultPrim = Sdf.Path(head_prim).name
+    data = {"langwidere:schemaVersion": SCHEMA_VERSION,
+            "langwidere:toolVersion": lw_usd.__version__,
+            "langwidere:generator": "lw bake"}
+    if provenance:
+        data.update({f"langwidere:{k}": v for k, v in sorted(provenance.items())})
+    layer.customLayerData = data
+    head = Sdf.Path(head_prim)
+    skin_spec = _over(layer, head.AppendChild(skin))
+    if topology is not None:
+        for name, tname, value in (
+            ("faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
+            ("faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
+        ):
+            a = layer.GetAttributeAtPath(_attr(skin_spec, name, tname))
+            a.default = value.FromNumpy(np.asarray(topology[name], dtype=np.int32))
+        a = layer.GetAttributeAtPath(_attr(skin_spec, "subdivisionScheme",
+                                           Sdf.ValueTypeNames.Token, _UNIFORM))
+        a.default = UsdGeom.Tokens.catmullClark
+        st = layer.GetAttributeAtPath(_attr(skin_spec, "primvars:st",
+                                            Sdf.ValueTypeNames.TexCoord2fArray))
+        st.default = Vt.Vec2fArray.FromNumpy(np.asarray(topology["st"], dtype=np.float32))
+        st.SetInfo("interpolation", UsdGeom.Tokens.vertex)
+        nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
+                                             Sdf.ValueTypeNames.Normal3fArray))
+        nrm.default = Sdf.ValueBlock()
+    if inline is not None:
+        _author_blocks(layer, head, skin, inline)
+        _save_layer(layer, target)
+        return target
+    if not chunks:
+        raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
+    stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)
+    prim = stage.OverridePrim(head)
+    clips = Usd.ClipsAPI(prim)
+    chunk_rel = [rel(c) for c in chunks]
+    clips.SetClipAssetPaths(Sdf.AssetPathArray(chunk_rel))
+    clips.SetClipPrimPath(head_prim)
+    starts = []
+    for c in chunks:
+        info = dict(Sdf.Layer.OpenAsAnonymous(os.fspath(c)).customLayerData).get(CHUNK_KEY)
+        starts.append(float(info["start"]))
+    clips.SetClipActive(Vt.Vec2dArray([Gf.Vec2d(s, i) for i, s in enumerate(starts)]))
+    clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(float(frames[0]), float(frames[0])),
+                                      Gf.Vec2d(float(frames[-1]), float(frames[-1]))]))
+    manifest_path = Path(os.fspath(chunks[0])).absolute().with_name("manifest.usda")
+    clip_layers = [Sdf.Layer.OpenAsAnonymous(os.fspath(c)) for c in chunks[:1]]
+    manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, Sdf.Path(head_prim))
+    _save_layer(manifest, manifest_path)
+    clips.SetClipManifestAssetPath(Sdf.AssetPath(rel(manifest_path)))
+    clips.SetInterpolateMissingClipValues(False)
+    _save_layer(layer, target)
+    return target
+
+
+def write_floor_layer(path: str | os.PathLike, data: ChunkData, *, head_prim: str = "/Head",
+                      skin: str = "Skin") -> Path:
+    """The I/O floor of a bake: the same arrays authored as time samples and saved, nothing
+    else (used by ``bench/bake.py`` to measure what pxr alone costs)."""
+    target = Path(os.fspath(path)).absolute()
+    layer = Sdf.Layer.CreateAnonymous(".usdc")
+    _author_chunk(layer, Sdf.Path(head_prim), skin, data)
+    _save_layer(layer, target)
+    return target
+
+
+def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
+    """An in-memory stage whose root sublayers ``paths`` (strongest first), as a shot does.
+
+    Raises the adapter's errors for missing files, non-USD files and composition errors.
+    """
+    from lw_usd.errors import FileNotFound
+    from lw_usd.usd.stage_io import open_stage
+
+    for p in paths:
+        open_stage(p)        # one clear error per bad input, naming the file
+        if not Path(os.fspath(p)).exists():  # pragma: no cover - open_stage raised
+            raise FileNotFound(f"@{p}@: no such file")
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.subLayerPaths = [os.fspath(Path(os.fspath(p)).absolute()) for p in paths]
+    return open_stage(Usd.Stage.Open(layer))
+
+
+class ShotGeometry:
+    """What a preview needs of a shot at some frames (numpy arrays, no pxr objects).
+
+    meshes : list of dict(name, points (F, n, 3) float32 in head space, counts, indices,
+             colors (3,) or (n, 3) float32, normals (F, n, 3) or None)
+    frames : (F,) float64
+    """
+
+    def __init__(self, frames, meshes):
+        self.frames = frames
+        self.meshes = meshes
+
+
+def _display_color(mesh: UsdGeom.Mesh, n: int) -> np.ndarray:
+    pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("displayColor")
+    if pv and pv.HasValue():
+        c = np.asarray(pv.ComputeFlattened(), dtype=np.float32)
+        if pv.GetInterpolation() == UsdGeom.Tokens.vertex and len(c) == n:
+            return c
+        if len(c):
+            return c[0]
+    return np.array([0.8, 0.62, 0.52], np.float32)
+
+
+def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str | None = None
+                       ) -> ShotGeometry:
+    """Skin, eyes and teeth of a baked shot (or a head asset) at ``frames``, in world space."""
+    from lw_usd.usd.head_read import find_head
+    from lw_usd.usd.stage_io import open_stage
+
+    stage = open_stage(path_or_stage)
+    head = find_head(stage, head_prim)
+    cache = UsdGeom.XformCache()
+    meshes = []
+    frames = np.asarray(frames, dtype=np.float64)
+    for prim in Usd.PrimRange(head):
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        img = UsdGeom.Imageable(prim)
+        if img.ComputeVisibility() == UsdGeom.Tokens.invisible or \
+                img.ComputePurpose() not in (UsdGeom.Tokens.default_, UsdGeom.Tokens.render):
+            continue
+        mesh = UsdGeom.Mesh(prim)
+        counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int32)
+        idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int32)
+        pts, nrms = [], []
+        for t in frames.tolist():
+            tc = Usd.TimeCode(t)
+            cache.SetTime(tc)
+            p = np.asarray(mesh.GetPointsAttr().Get(tc), dtype=np.float64)
+            m = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)
+            pts.append((p @ m[:3, :3] + m[3, :3]).astype(np.float32))
+            n = mesh.GetNormalsAttr().Get(tc)
+            scheme = mesh.GetSubdivisionSchemeAttr().Get()
+            if n is not None and len(n) == len(p) and scheme == UsdGeom.Tokens.none:
+                nrms.append((np.asarray(n, dtype=np.float64) @ m[:3, :3]).astype(np.float32))
+            else:
+                nrms = None if not nrms else nrms
+        meshes.append({"name": prim.GetName(), "points": np.stack(pts), "counts": counts,
+                       "indices": idx, "colors": _display_color(mesh, len(pts[0])),
+                       "normals": np.stack(nrms) if nrms and len(nrms) == len(frames) else None})
+    return ShotGeometry(frames, meshes)

@@ -1,0 +1,279 @@
+"""``lw bake``: bake time-sampled skin points, normals and extent of a head under animation.
+
+    lw bake HEAD [ANIM ...] -o SHOT [--frames A:B] [--fps N] [--form mesh|cage]
+            [--samples N] [--chunk N] [--workers N] [--scheduler ADDR] [--json] [--quiet]
+
+The shot's root layer sublayers the animation layers (strongest first) over the head and
+carries the baked values: inline for one chunk, else one crate file per chunk in
+``SHOT.chunks/`` stitched with value clips. A rerun recomputes only chunks that are missing,
+damaged or computed from other inputs, so an interrupted bake resumes; the result equals an
+uninterrupted bake byte for byte, whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.common import Progress, check_output, make_parser, print_json
+
+__all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
+
+DEFAULT_CHUNK = 120
+
+
+@dataclass(frozen=True)
+class BakeSpec:
+    """Everything a worker needs to compute any chunk (picklable, no open stages)."""
+
+    head: str
+    anims: tuple[str, ...]
+    frames: tuple[int, int]
+    fps: float
+    form: str
+    samples: int | None
+    key: str
+    chunk_dir: str
+
+
+def _parser():
+    p = make_parser("lw bake", __doc__.strip().splitlines()[0])
+    p.add_argument("head", help="head asset (.usda/.usd)")
+    p.add_argument("anims", nargs="*", help="animation layers, strongest first")
+    p.add_argument("-o", "--output", required=True, help="shot root layer to write (.usd)")
+    p.add_argument("--frames", metavar="A:B", help="inclusive frame range (default: the "
+                   "animation's start..end)")
+    p.add_argument("--fps", type=float, help="timeCodesPerSecond (default: the animation's)")
+    p.add_argument("--form", choices=("mesh", "cage"), default="mesh",
+                   help="mesh: tessellated points+normals; cage: the finest control net as a "
+                   "catmullClark mesh whose limit is the exact spline surface")
+    p.add_argument("--samples", type=int, help="tessellation vertices per level-0 patch "
+                   "(default: the head's lw:hbs:samplesPerPatch)")
+    p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
+                   help=f"frames per chunk file (default {DEFAULT_CHUNK})")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", metavar="ADDR", help="run chunks on a Dask cluster "
+                   "(needs the 'dask' extra)")
+    p.add_argument("--json", action="store_true", help="JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def _digest(paths, extra: str) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(Path(p).read_bytes())
+        h.update(b"\0")
+    h.update(extra.encode())
+    return h.hexdigest()[:24]
+
+
+def plan_chunks(first: int, last: int, chunk: int) -> list[tuple[int, int]]:
+    """Inclusive frame ranges of ``chunk`` frames covering ``first..last``."""
+    return [(a, min(a + chunk - 1, last)) for a in range(first, last + 1, chunk)]
+
+
+def chunk_path(spec: BakeSpec, a: int, b: int) -> Path:
+    return Path(spec.chunk_dir) / f"chunk_{a:06d}_{b:06d}.usdc"
+
+
+def _compose(head: str, anims):
+    from lw_usd.usd.shot_io import compose_layers
+
+    return compose_layers([*anims, head])
+
+
+_JOB_CACHE: dict = {}
+
+
+def _job(spec: BakeSpec):
+    """Per-process cache of (evaluator, animation arrays) for a spec."""
+    job = _JOB_CACHE.get(spec.key)
+    if job is None:
+        import numpy as np
+
+        from lw_usd.face.evaluate import make_head_evaluator
+        from lw_usd.usd import read_animation, read_head
+
+        stage = _compose(spec.head, spec.anims)
+        head = read_head(stage)
+        frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
+        anim = read_animation(stage, None, frames)
+        ev = make_head_evaluator(head, form=spec.form, samples_per_patch=spec.samples)
+        acts = ev.activation_matrix(anim["muscles"], len(frames))
+        job = (ev, frames, acts, anim)
+        _JOB_CACHE.clear()
+        _JOB_CACHE[spec.key] = job
+    return job
+
+
+BLOCK = 16
+
+
+def compute_chunk(spec: BakeSpec, a: int, b: int, progress=None):
+    """Frames ``a..b`` as a stream of :class:`~lw_usd.usd.shot_io.ChunkData` blocks of
+    :data:`BLOCK` frames (memory stays bounded however long the chunk)."""
+    from lw_usd.usd.shot_io import ChunkData
+
+    ev, frames, acts, anim = _job(spec)
+    for s in range(a, b + 1, BLOCK):
+        i0, i1 = s - spec.frames[0], min(s + BLOCK - 1, b) - spec.frames[0] + 1
+        block = ev.evaluate(acts[i0:i1], anim["jaw"][i0:i1], anim["neck"][i0:i1],
+                            anim["gaze"][i0:i1])
+        xforms = {name: t.transpose(0, 2, 1) for name, t in block.transforms.items()}
+        yield ChunkData(frames[i0:i1], block.points, block.normals, block.extent, xforms)
+        if progress is not None:
+            progress.update(i1 - i0)
+
+
+def bake_chunk(spec: BakeSpec, a: int, b: int) -> str:
+    """Compute frames ``a..b`` and write their chunk file (used by every executor)."""
+    from lw_usd.usd.shot_io import write_chunk
+
+    path = chunk_path(spec, a, b)
+    write_chunk(path, compute_chunk(spec, a, b), key=spec.key)
+    return os.fspath(path)
+
+
+def _frame_range(args, stage) -> tuple[int, int]:
+    from lw_usd.errors import UsageError
+
+    if args.frames:
+        try:
+            a, _, b = args.frames.partition(":")
+            first, last = int(a), int(b if b else a)
+        except ValueError:
+            raise UsageError(f"--frames: expected A:B (integers), got {args.frames!r}") from None
+        if last < first:
+            raise UsageError(f"--frames: expected A <= B, got {args.frames!r}")
+        return first, last
+    if stage.HasAuthoredTimeCodeRange():
+        return int(round(stage.GetStartTimeCode())), int(round(stage.GetEndTimeCode()))
+    return 0, 0
+
+
+def _executor(args, n_jobs: int):
+    """A function ``run(fn, jobs) -> iterator of results in completion order``."""
+    from lw_usd.errors import UsageError
+
+    if args.scheduler:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            raise UsageError("--scheduler needs Dask: pip install 'langwidere[dask]'") from None
+
+        def run(fn, jobs):
+            try:
+                client = Client(args.scheduler, timeout="20s")
+            except OSError as exc:
+                raise UsageError(f"--scheduler: cannot reach {args.scheduler!r}: {exc}") from None
+            with client:
+                futures = [client.submit(fn, *j, pure=False) for j in jobs]
+                for fut in as_completed(futures):
+                    yield fut.result()
+        return run
+    if args.workers > 1 and n_jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from multiprocessing import get_context
+
+        def run(fn, jobs):
+            ctx = get_context("spawn" if sys.platform == "darwin" else "forkserver")
+            with ProcessPoolExecutor(max_workers=min(args.workers, n_jobs),
+                                     mp_context=ctx) as pool:
+                futures = [pool.submit(fn, *j) for j in jobs]
+                for fut in as_completed(futures):
+                    yield fut.result()
+        return run
+
+    def run(fn, jobs):
+        for j in jobs:
+            yield fn(*j)
+    return run
+
+
+def run_bake(args) -> dict:
+    """Bake according to parsed arguments; returns the summary."""
+    import lw_usd
+    from lw_usd.errors import UsageError
+    from lw_usd.usd.shot_io import read_chunk_key, write_shot
+
+    t0 = time.perf_counter()
+    for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
+        if v < 1:
+            raise UsageError(f"{opt}: expected an integer >= 1, got {v}")
+    if args.samples is not None and args.samples < 1:
+        raise UsageError(f"--samples: expected an integer >= 1, got {args.samples}")
+    inputs = [args.head, *args.anims]
+    out = check_output(args.output, inputs)
+    stage = _compose(args.head, args.anims)
+    first, last = _frame_range(args, stage)
+    fps = float(args.fps or stage.GetTimeCodesPerSecond())
+    if not fps > 0:
+        raise UsageError(f"--fps: expected > 0, got {fps}")
+    from lw_usd.usd import read_head
+
+    read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
+    chunks = plan_chunks(first, last, args.chunk)
+    extra = "|".join(map(str, (lw_usd.__version__, first, last, fps, args.form, args.samples,
+                               args.chunk, len(args.anims))))
+    key = _digest(inputs, extra)
+    chunk_dir = out.with_name(out.stem + ".chunks")
+    spec = BakeSpec(os.fspath(Path(args.head).absolute()),
+                    tuple(os.fspath(Path(a).absolute()) for a in args.anims),
+                    (first, last), fps, args.form, args.samples, key, os.fspath(chunk_dir))
+    n_frames = last - first + 1
+    progress = Progress(n_frames, quiet=args.quiet, label="bake ")
+    reused = 0
+    inline = len(chunks) == 1
+    if inline:
+        data = compute_chunk(spec, first, last, progress)
+        chunk_files: list[Path] = []
+    else:
+        chunk_dir.mkdir(exist_ok=True)
+        todo = []
+        for a, b in chunks:
+            if read_chunk_key(chunk_path(spec, a, b)) == key:
+                reused += 1
+                progress.update(b - a + 1)
+            else:
+                todo.append((spec, a, b))
+        run = _executor(args, len(todo))
+        for path in run(bake_chunk, todo):
+            name = Path(path).stem.split("_")
+            progress.update(int(name[2]) - int(name[1]) + 1)
+        chunk_files = [chunk_path(spec, a, b) for a, b in chunks]
+        keep = {p.name for p in chunk_files} | {"manifest.usda"}
+        for stale in chunk_dir.glob("chunk_*.usdc"):
+            if stale.name not in keep:
+                stale.unlink()
+        data = None
+    import numpy as np
+
+    topology = None
+    if args.form == "cage":
+        ev = _job(spec)[0]
+        topology = ev.cage_topology()
+    write_shot(out, sublayers=[*args.anims, args.head],
+               frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
+               chunks=chunk_files, inline=data, topology=topology,
+               provenance={"bakeKey": key, "form": args.form})
+    dt = time.perf_counter() - t0
+    return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
+            "fps": fps, "form": args.form, "chunks": len(chunks),
+            "chunks_reused": reused, "seconds": round(dt, 3),
+            "frames_per_second": round(n_frames / dt, 2) if dt > 0 else None}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    summary = run_bake(args)
+    if args.json:
+        print_json(summary)
+    elif not args.quiet:
+        print(f"wrote {summary['output']} ({summary['frames']} frames, {summary['chunks']} "
+              f"chunk(s), {summary['chunks_reused']} reused, {summary['seconds']} s)")
+    return 0

@@ -1,0 +1,132 @@
+"""``lw preview``: shaded preview frames of a shot (or a head) with eyes and teeth.
+
+    lw preview SHOT -o OUT.png [--frames A:B[:STEP]|LIST] [--sheet] [--size WxH]
+               [--view front|three-quarter|profile|back|top]
+
+One frame writes one image; several frames write a contact sheet (``--sheet`` forces a sheet
+even for one frame), or one image per frame when OUT contains ``#`` (``shot.####.png``).
+PNG or EXR by extension (OpenImageIO). All frames share one camera framed on every frame.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+
+from pipeline.common import check_output, make_parser, print_json
+
+__all__ = ["main", "parse_frames", "render_frames"]
+
+
+def _parser():
+    p = make_parser("lw preview", __doc__.strip().splitlines()[0])
+    p.add_argument("shot", help="baked shot, head asset or any stage composing a head")
+    p.add_argument("-o", "--output", required=True, help="image to write (.png or .exr)")
+    p.add_argument("--frames", help="A:B[:STEP] or a comma list (default: 12 frames evenly "
+                   "over the shot, or frame 0 of a head)")
+    p.add_argument("--sheet", action="store_true", help="write a contact sheet")
+    p.add_argument("--size", default="512x512", help="WxH of each frame (default 512x512)")
+    p.add_argument("--view", default="front",
+                   choices=("front", "three-quarter", "profile", "back", "top"))
+    p.add_argument("--columns", type=int, help="contact sheet columns")
+    p.add_argument("--json", action="store_true", help="JSON summary on stdout")
+    return p
+
+
+def parse_frames(text: str | None, start: float, end: float, default_count: int = 12
+                 ) -> list[float]:
+    """Frames from ``A:B[:STEP]``, ``a,b,c`` or None (``default_count`` evenly spaced)."""
+    from lw_usd.errors import UsageError
+
+    if text is None:
+        if end <= start:
+            return [float(start)]
+        n = min(default_count, int(end - start) + 1)
+        step = (end - start) / max(n - 1, 1)
+        return sorted({float(round(start + i * step)) for i in range(n)})
+    try:
+        if ":" in text:
+            parts = [float(x) for x in text.split(":")]
+            if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0):
+                raise ValueError
+            a, b = parts[:2]
+            step = parts[2] if len(parts) == 3 else 1.0
+            if b < a:
+                raise ValueError
+            out, t = [], a
+            while t <= b + 1e-9:
+                out.append(t)
+                t += step
+            return out
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--frames: expected A:B, A:B:STEP or a comma list of numbers, "
+                         f"got {text!r}") from None
+
+
+def _size(text: str) -> tuple[int, int]:
+    from lw_usd.errors import UsageError
+
+    m = re.fullmatch(r"(\d+)[xX](\d+)", text.strip())
+    if not m or not (16 <= int(m[1]) <= 8192 and 16 <= int(m[2]) <= 8192):
+        raise UsageError(f"--size: expected WxH with 16..8192 pixels each, got {text!r}")
+    return int(m[1]), int(m[2])
+
+
+def render_frames(geometry, *, view: str, size: tuple[int, int]):
+    """Render every frame of a :class:`~lw_usd.usd.shot_io.ShotGeometry` with one camera."""
+    import numpy as np
+
+    from lw_usd.render import MeshDraw, bounds_of, make_camera, render
+
+    allpts = [m["points"] for m in geometry.meshes]
+    bounds = bounds_of([p.reshape(-1, 3) for p in allpts])
+    cam = make_camera(view, bounds, size=size)
+    images = []
+    for f in range(len(geometry.frames)):
+        draws = []
+        for m in geometry.meshes:
+            normals = m["normals"][f] if m["normals"] is not None else None
+            draws.append(MeshDraw(np.asarray(m["points"][f], np.float64), m["indices"],
+                                  counts=m["counts"], normals=normals, colors=m["colors"],
+                                  name=m["name"]))
+        images.append(render(draws, cam))
+    return images
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    from lw_usd.render import contact_sheet, write_image
+    from lw_usd.usd import open_stage
+    from lw_usd.usd.shot_io import read_shot_geometry
+
+    size = _size(args.size)
+    per_frame = "#" in args.output
+    out = check_output(args.output.replace("#", "0"), [args.shot]) if not per_frame else None
+    stage = open_stage(args.shot)
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    if not stage.HasAuthoredTimeCodeRange():
+        start = end = 0.0
+    frames = parse_frames(args.frames, start, end)
+    geo = read_shot_geometry(stage, frames)
+    images = render_frames(geo, view=args.view, size=size)
+    written = []
+    if per_frame:
+        width = args.output.count("#")
+        for f, img in zip(frames, images):
+            path = args.output.replace("#" * width, f"{int(round(f)):0{width}d}")
+            check_output(path, [args.shot])
+            written.append(str(write_image(path, img)))
+    else:
+        if len(images) == 1 and not args.sheet:
+            img = images[0]
+        else:
+            img = contact_sheet(images, columns=args.columns,
+                                labels=[f"{f:g}" for f in frames])
+        written.append(str(write_image(out, img)))
+    if args.json:
+        print_json({"outputs": written, "frames": frames, "view": args.view,
+                    "size": list(size)})
+    else:
+        print(f"wrote {', '.join(written)} ({len(frames)} frame(s), {args.view} view)")
+    return 0

@@ -1,0 +1,69 @@
+"""The ``lw`` CLI contract: help, version, usage errors exit 2 with one line, lazy imports."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from pipeline.cli import STAGES, main
+
+
+def test_help_lists_every_stage(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in STAGES:
+        assert name in out
+
+
+def test_version(capsys):
+    import lw_usd
+
+    assert main(["--version"]) == 0
+    assert lw_usd.__version__ in capsys.readouterr().out
+
+
+def test_help_is_lazy():
+    code = ("import sys; from pipeline.cli import main; main(['--help']); "
+            "assert 'numpy' not in sys.modules and 'pxr' not in sys.modules, "
+            "sorted(m for m in sys.modules if m in ('numpy', 'pxr'))")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bogus"], "unknown command"),
+    (["--bogus"], "unknown option"),
+    ([], "usage"),
+    (["anim", "-o", "x.usda"], "give an animation SCRIPT or --duration"),
+    (["anim", "--duration", "1", "--emotion", "joy", "-o", "x.usda"], "happiness"),
+    (["anim", "--duration", "-1", "-o", "x.usda"], "duration"),
+    (["anim", "missing.toml", "-o", "x.usda"], "@missing.toml@"),
+    (["preview", "missing.usd", "-o", "x.png"], "missing.usd"),
+    (["bake", "missing.usda", "-o", "x.usd"], "missing.usda"),
+    (["bake", "--chunk", "0", "missing.usda", "-o", "x.usd"], "--chunk"),
+])
+def test_user_errors_exit_2_with_one_line(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err
+    assert "Traceback" not in err
+    assert not list(tmp_path.glob("x.*"))
+
+
+def test_subprocess_error_has_no_traceback(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "pipeline", "anim", "nope.toml", "-o",
+                        str(tmp_path / "a.usda")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_anim_shortcut_writes_a_layer(tmp_path, capsys):
+    out = tmp_path / "a.usda"
+    assert main(["anim", "--duration", "2", "--blink", "--say", "hello", "--emotion",
+                 "happiness:0.5", "-o", str(out), "--json"]) == 0
+    assert out.is_file()
+    assert '"frames": 49' in capsys.readouterr().out
+    text = out.read_text()
+    assert "ZygomaticMajor_L" in text and "lw:jaw:open.timeSamples" in text
