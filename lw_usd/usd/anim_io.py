@@ -1,0 +1,268 @@
+"""Animation layers: time samples of muscle activations and pose over a head.
+
+An animation layer holds only ``over`` prims with time samples (no defaults), so it composes
+over any head built with the same anatomical muscle names::
+
+    over "Head" {
+        float lw:jaw:open.timeSamples = {0: 0, 1: 2.5, ...}
+        float3 lw:neck:rotate.timeSamples = {...}
+        float2 lw:gaze.timeSamples = {...}
+        over "Muscles" { over "ZygomaticMajor_L" { float lw:muscle:activation.timeSamples = ... } }
+    }
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+
+import numpy as np
+from pxr import Gf, Sdf, Usd
+
+from lw_usd.errors import AnimationError, FaceError, MissingPrim, NonFiniteValue
+from lw_usd.usd.attrs import Context, read_attr, value_or_raise
+from lw_usd.usd.head_read import find_heads
+from lw_usd.usd.head_write import MUSCLES_NAME
+from lw_usd.usd.naming import make_prim_name, make_prim_path
+from lw_usd.usd.schema import MUSCLE_API, applied_schemas, attribute_spec
+from lw_usd.usd.stage_io import (
+    PathOrStage,
+    layer_label,
+    make_stage,
+    open_stage,
+    pin_stage,
+    save_stage,
+    tf_errors,
+)
+
+__all__ = ["write_animation", "read_animation", "POSE_ATTRIBUTES", "ACTIVATION"]
+
+#: pose attribute of each performance key, and its per-frame shape
+POSE_ATTRIBUTES = {"jaw": ("lw:jaw:open", ()), "neck": ("lw:neck:rotate", (3,)),
+                   "gaze": ("lw:gaze", (2,))}
+ACTIVATION = "lw:muscle:activation"
+
+_ALL = Usd.PrimAllPrimsPredicate
+
+
+def _field(obj, key: str, default=None):
+    if isinstance(obj, Mapping):
+        return obj.get(key, default)
+    return getattr(obj, key, default)
+
+
+def _array(value, shape: tuple, what: str, *, lo=None, hi=None) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64) if value is not None else None
+    if arr is None or arr.shape != shape:
+        got = "nothing" if arr is None else f"shape {arr.shape}"
+        raise AnimationError(f"performance {what}: expected shape {shape}, got {got}")
+    if not np.all(np.isfinite(arr)):
+        raise AnimationError(f"performance {what}: expected finite values, got NaN or infinity")
+    if lo is not None and arr.size and (arr.min() < lo or arr.max() > hi):
+        raise AnimationError(f"performance {what}: expected values in [{lo:g}, {hi:g}], got "
+                             f"[{arr.min():g}, {arr.max():g}]")
+    return arr
+
+
+def write_animation(performance_like, path: str | os.PathLike,
+                    head_prim: str | Sdf.Path = "/Head") -> Usd.Prim:
+    """Write an animation layer: time samples of activations and pose over ``head_prim``.
+
+    Parameters
+    ----------
+    performance_like : mapping or object with
+        ``fps`` (float > 0), ``frames (F,)`` time codes (strictly increasing),
+        ``muscles {name: (F,)}`` activations in [0, 1], ``jaw (F,)`` degrees,
+        ``neck (F, 3)`` degrees, ``gaze (F, 2)`` degrees (``jaw``, ``neck``, ``gaze`` may be
+        None or absent: not animated).
+    path : str or os.PathLike   .usda, .usdc or .usd
+    head_prim : the head's prim path in the stages this layer will compose into
+
+    Layer metadata: timeCodesPerSecond = framesPerSecond = fps, startTimeCode = first
+    frame, endTimeCode = last frame, upAxis Y, metersPerUnit 0.01, defaultPrim = the head's
+    root prim, the langwidere version customData. Values are stored as float.
+
+    Returns
+    -------
+    Usd.Prim   the head ``over`` on the in-memory stage whose root layer was saved (the
+               returned object keeps that stage alive).
+
+    Raises
+    ------
+    AnimationError (bad performance), FaceError (muscle names collide), OutputError
+    """
+    fps = _field(performance_like, "fps")
+    try:
+        fps = float(fps)
+    except (TypeError, ValueError):
+        raise AnimationError(f"performance fps: expected a number, got {fps!r}") from None
+    if not math.isfinite(fps) or fps <= 0:
+        raise AnimationError(f"performance fps: expected a finite number > 0, got {fps}")
+    frames_in = _field(performance_like, "frames")
+    if frames_in is None or np.ndim(frames_in) != 1:
+        got = "nothing" if frames_in is None else f"shape {np.shape(frames_in)}"
+        raise AnimationError(f"performance frames: expected shape (F,), got {got}")
+    frames = _array(frames_in, (np.size(frames_in),), "frames")
+    if frames.size == 0:
+        raise AnimationError("performance frames: expected at least one frame, got none")
+    if frames.size > 1 and not np.all(np.diff(frames) > 0):
+        raise AnimationError("performance frames: expected strictly increasing time codes")
+    n = frames.size
+    muscles = _field(performance_like, "muscles") or {}
+    if not isinstance(muscles, Mapping):
+        raise AnimationError(f"performance muscles: expected a mapping name -> (F,), got "
+                             f"{type(muscles).__name__}")
+    by_prim: dict[str, tuple[str, np.ndarray]] = {}
+    for name in sorted(muscles):
+        values = _array(muscles[name], (n,), f"muscle {name!r}", lo=0.0, hi=1.0)
+        prim_name = make_prim_name(name)
+        if prim_name in by_prim:
+            raise FaceError(f"performance muscles {by_prim[prim_name][0]!r} and {name!r}: "
+                            f"expected distinct prim names, got {prim_name!r} for both")
+        by_prim[prim_name] = (name, values)
+    pose = {}
+    for key, (attr_name, shape) in POSE_ATTRIBUTES.items():
+        value = _field(performance_like, key)
+        if value is not None:
+            pose[attr_name] = _array(value, (n, *shape), key)
+    head = make_prim_path(head_prim)
+    root = head.GetPrefixes()[0]
+    stage = make_stage(path, default_prim=root.name, generator="lw_usd.usd.write_animation",
+                       time_codes_per_second=fps)
+    layer = stage.GetRootLayer()
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(float(frames[0]))
+    stage.SetEndTimeCode(float(frames[-1]))
+    times = [float(t) for t in frames]
+    with tf_errors(os.fspath(path)):
+        head_spec = Sdf.CreatePrimInLayer(layer, head)
+        for attr_name, values in pose.items():
+            _samples(head_spec, attr_name, times, values)
+        if by_prim:
+            scope = Sdf.CreatePrimInLayer(layer, head.AppendChild(MUSCLES_NAME))
+            for prim_name, (_, values) in by_prim.items():
+                spec = Sdf.CreatePrimInLayer(layer, scope.path.AppendChild(prim_name))
+                _samples(spec, ACTIVATION, times, values)
+    save_stage(stage, path)
+    return pin_stage(stage.GetPrimAtPath(head), stage)
+
+
+_GF = {(): float, (2,): Gf.Vec2f, (3,): Gf.Vec3f}
+
+
+def _samples(prim_spec: Sdf.PrimSpec, name: str, times: list[float], values: np.ndarray) -> None:
+    spec = attribute_spec(name)
+    attr = Sdf.AttributeSpec(prim_spec, name, spec.type_name)
+    layer, path = prim_spec.layer, attr.path
+    vals = np.asarray(values, np.float32) + np.float32(0.0)  # no -0 in the layer
+    make = _GF[vals.shape[1:]]
+    if vals.ndim == 1:
+        for t, v in zip(times, vals.tolist()):
+            layer.SetTimeSample(path, t, v)
+    else:
+        for t, row in zip(times, vals.tolist()):
+            layer.SetTimeSample(path, t, make(*row))
+
+
+def read_animation(stage: PathOrStage, head_prim: str | Sdf.Path | None = None,
+                   frames=None) -> dict:
+    """Activations and pose of a head over a frame range, at once.
+
+    Parameters
+    ----------
+    stage : Usd.Stage or a file path (an animation layer alone, or a shot composing one)
+    head_prim : the head prim; default the only prim with LwFaceAPI, else ``/Head``
+    frames : (F,) time codes; default every integer frame from startTimeCode to endTimeCode
+        (or the union of the authored sample times when the stage has no time range)
+
+    Returns
+    -------
+    dict with ``fps`` (timeCodesPerSecond), ``frames (F,) float64``,
+    ``muscles {name: (F,) float64}`` for every muscle prim under ``<head>/Muscles``,
+    ``jaw (F,)``, ``neck (F, 3)``, ``gaze (F, 2)`` (float64 of the stored float values;
+    schema defaults where unauthored).
+
+    Raises
+    ------
+    FileNotFound, NotUsdFile, CompositionError, MissingPrim, WrongType, NonFiniteValue
+    """
+    stage = open_stage(stage)
+    label = layer_label(stage.GetRootLayer())
+    with tf_errors(label):
+        head = _find_anim_head(stage, head_prim)
+        muscles = _muscle_prims(head)
+        attrs = [head.GetAttribute(a) for a, _ in POSE_ATTRIBUTES.values()]
+        attrs += [m.GetAttribute(ACTIVATION) for m in muscles.values()]
+        times = _frames(stage, frames, [a for a in attrs if a])
+        out = {"fps": float(stage.GetTimeCodesPerSecond()), "frames": times}
+        for key, (attr_name, shape) in POSE_ATTRIBUTES.items():
+            out[key] = _read_series(stage, head, attr_name, times, shape)
+        out["muscles"] = {name: _read_series(stage, prim, ACTIVATION, times, ())
+                          for name, prim in muscles.items()}
+    return out
+
+
+def _find_anim_head(stage: Usd.Stage, head_prim) -> Usd.Prim:
+    label = layer_label(stage.GetRootLayer())
+    if head_prim is not None:
+        path = make_prim_path(head_prim)
+        prim = stage.GetPrimAtPath(path)
+        if not prim:
+            raise MissingPrim(f"@{label}@ <{path}>: expected a head prim, got no such prim")
+        return prim
+    heads = find_heads(stage)
+    if len(heads) == 1:
+        return stage.GetPrimAtPath(heads[0])
+    prim = stage.GetPrimAtPath("/Head")
+    if len(heads) > 1 or not prim:
+        got = ", ".join(f"<{p}>" for p in heads) if heads else "none"
+        raise MissingPrim(f"@{label}@: expected one head prim (LwFaceAPI, or </Head>), "
+                          f"got {got}; choose one with head_prim")
+    return prim
+
+
+def _muscle_prims(head: Usd.Prim) -> dict[str, Usd.Prim]:
+    scope = head.GetChild(MUSCLES_NAME)
+    out: dict[str, Usd.Prim] = {}
+    if not scope:
+        return out
+    for prim in scope.GetFilteredChildren(_ALL):
+        if MUSCLE_API not in applied_schemas(prim) and not prim.HasAttribute(ACTIVATION):
+            continue
+        name_attr = prim.GetAttribute("lw:muscle:name")
+        name = (name_attr.Get() if name_attr else "") or prim.GetName()
+        out[name] = prim
+    return out
+
+
+def _frames(stage: Usd.Stage, frames, attrs: list[Usd.Attribute]) -> np.ndarray:
+    if frames is not None:
+        arr = np.asarray(frames, np.float64).reshape(-1)
+        if not np.all(np.isfinite(arr)):
+            raise AnimationError("frames: expected finite time codes, got NaN or infinity")
+        return arr
+    if stage.HasAuthoredTimeCodeRange():
+        a, b = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        return np.arange(math.ceil(a), math.floor(b) + 1, dtype=np.float64)
+    times = sorted({t for a in attrs for t in a.GetTimeSamples()})
+    return np.array(times if times else [0.0], np.float64)
+
+
+def _read_series(stage: Usd.Stage, prim: Usd.Prim, name: str, times: np.ndarray,
+                 shape: tuple) -> np.ndarray:
+    attr = prim.GetAttribute(name)
+    first = Usd.TimeCode(float(times[0])) if len(times) else Usd.TimeCode.Default()
+    value = value_or_raise(read_attr(Context(stage, first), prim, name))
+    if not (attr and attr.HasAuthoredValue()):
+        return np.broadcast_to(np.asarray(value, np.float64), (len(times), *shape)).copy()
+    query = Usd.AttributeQuery(attr)
+    values = [query.Get(Usd.TimeCode(float(t))) for t in times]
+    out = np.array(values, np.float64).reshape(len(times), *shape)
+    finite = np.all(np.isfinite(out.reshape(len(times), -1)), axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        ctx = Context(stage)
+        raise NonFiniteValue(f"{ctx.at(attr, name)}: expected finite values, got "
+                             f"{out[i].tolist()} at time {times[i]:g}")
+    return out
