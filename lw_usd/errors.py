@@ -28,6 +28,7 @@ __all__ = [
     "ValueOutOfRange",
     "OutputError",
     "UsageError",
+    "LangwidereWarning",
 ]
 
 
@@ -109,3 +110,7 @@ class OutputError(LangwidereError):
 
 class UsageError(LangwidereError):
     """Bad command-line usage that argparse cannot catch (conflicting options, ...)."""
+
+
+class LangwidereWarning(UserWarning):
+    """Base class of the warnings langwidere issues (e.g. clamped muscle activations)."""

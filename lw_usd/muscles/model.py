@@ -16,22 +16,29 @@ attachment_level : int
     Bone level whose surface carries the attachment point.                 [attachmentLevel]
 attachment, insertion : (2,) float
     (u, v) in level-0 patch units. For a sphincter the two are unused
-    except for drawing; its geometry is ``foci``.                          [attachment, insertion]
+    except for drawing; its geometry is ``foci``. The attachment lies on the
+    surface of ``attachment_level``, the insertion on the surface of
+    ``level`` (a pinned muscle has both ends on ``attachment_level``, a
+    floating one both on ``level``).                                       [attachment, insertion]
 angle : float
     Full opening angle of the fan / triangular zone, degrees, (0, 180).    [angle]
 width : float
     Half-width of a sheet, pinned or floating band, as a fraction of the
-    rest length L (> 0); for a sphincter the minor semi-axis as a fraction
-    of the major semi-axis (0, 1].                                         [width]
+    rest length L (> 0). Unused by fan and triangular (they use ``angle``)
+    and by a sphincter, whose ellipse the foci and ``length`` fix (minor /
+    major semi-axis = sqrt(1 - 1/length^2)); a sphincter's width must still
+    be in (0, 1].                                                          [width]
 length : float
-    Reach of the zone along the muscle beyond the insertion, as a multiple
-    of L (> 1 for fan/sheet/triangular/pinned/floating: the zone ends at
-    length * L from the attachment); for a sphincter the "string" length,
-    i.e. the ellipse is {p : |p-F1| + |p-F2| <= length * |F1-F2|}, > 1.    [length]
+    Reach of the zone along the muscle, as a multiple of L (> 1): fan and
+    sheet zones end at length * L from the attachment; a triangular zone's
+    apex lies (length - 1) * L beyond the insertion; a floating zone fades
+    out (length - 1) * L beyond either end; a pinned zone ends at its two
+    bony ends (length unused). For a sphincter the "string" length, i.e.
+    the ellipse is {p : |p-F1| + |p-F2| <= length * |F1-F2|}, > 1.         [length]
 skin_thickness : float
     Type I bulge scale, as a fraction of L (>= 0).                         [skinThickness]
 foci : (2, 2) float
-    Sphincter foci (u, v); must not coincide.                              [foci]
+    Sphincter foci (u, v) on the surface of ``level``; must not coincide.  [foci]
 """
 
 from __future__ import annotations

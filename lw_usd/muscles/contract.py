@@ -1,0 +1,387 @@
+"""Contraction of the muscles of one level: stacked fields, types I-III, interaction.
+
+All muscles of a level are stacked into one set of (muscle, vertex) entries sorted by vertex;
+a frame is a few sparse products (node points, derivatives, muscle ends) and a few dozen
+vectorized operations over the entries, whatever the number of muscles. See
+:mod:`lw_usd.muscles.rig` for the order of operations and ``docs/muscles.md`` for the model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from lw_usd.errors import MuscleError
+from lw_usd.hbspline import HierarchicalSurface
+from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, node_parameters
+from lw_usd.muscles.model import Muscle
+
+try:  # scipy's kernel for csr @ dense accumulating into a given output (no temporary)
+    from scipy.sparse._sparsetools import csr_matvecs as _matvecs
+except ImportError:  # pragma: no cover - scipy without the private kernel
+    _matvecs = None
+
+__all__ = [
+    "TYPE_III_MAX_STRETCH",
+    "LevelPlan",
+    "thickening",
+    "combine_displacements",
+    "build_level_plan",
+    "level_displacements",
+    "interact",
+    "plan_workspace",
+    "calibrate_level",
+    "basis_rows",
+    "spmm",
+    "surface_frame",
+]
+
+#: Type III keeps the pull's length after projecting it on the tangent plane, but never
+#: stretches the projection by more than this factor (pulls nearly along the normal)
+TYPE_III_MAX_STRETCH = 3.0
+_TINY = 1e-30
+
+
+def thickening(activation: np.ndarray) -> np.ndarray:
+    """Relative thickening ``0.25 a / (1 - 0.25 a)`` of a muscle at activation ``a``.
+
+    Constant volume with the width held by the surrounding tissue: thickness ~ 1 / length, and
+    the length is ``(1 - 0.25 a) L``; 0 at rest, 1/3 at full contraction.
+    """
+    s = MAX_SHORTENING * np.asarray(activation, dtype=np.float64)
+    return s / (1.0 - s)
+
+
+def combine_displacements(d: np.ndarray, axis: int = 0) -> np.ndarray:
+    """The paper's interaction rule over the muscle ``axis`` of ``d (..., M, ..., 3)``.
+
+    Direction of the vector sum, length ``min(largest single length, length of the sum)``;
+    zero where the sum is zero. Independent of the order of the muscles.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    total = d.sum(axis=axis)
+    largest = np.linalg.norm(d, axis=-1).max(axis=axis)
+    length = np.linalg.norm(total, axis=-1)
+    scale = np.minimum(largest, length) / np.maximum(length, _TINY)
+    return total * scale[..., None]
+
+
+def spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries)."""
+    if _matvecs is None:
+        out[...] = m @ x
+        return out
+    out[...] = 0.0
+    _matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
+             out.ravel())
+    return out
+
+
+def basis_rows(hs: HierarchicalSurface, k: int, uv: np.ndarray, deriv=(0, 0)) -> sp.csr_matrix:
+    """Sparse ``(n, n_k)`` evaluation of the level-k surface at scattered ``uv (n, 2)``."""
+    bu, bv = hs.bases[k]
+    iu, wu = bu.locate(uv[:, 0], deriv[0])
+    iv, wv = bv.locate(uv[:, 1], deriv[1])
+    nv = bv.n_cv
+    cols = (iu[:, :, None] * nv + iv[:, None, :]).reshape(len(uv), 16)
+    vals = (wu[:, :, None] * wv[:, None, :]).reshape(len(uv), 16)
+    rows = np.repeat(np.arange(len(uv)), 16)
+    m = sp.csr_matrix((vals.ravel(), (rows, cols.ravel())), shape=(len(uv), bu.n_cv * nv))
+    m.sum_duplicates()
+    m.eliminate_zeros()              # at a node a cubic has 3 weights, not 4
+    return m
+
+
+@dataclass(frozen=True)
+class LevelPlan:
+    """All muscles of one level, stacked: entries are (muscle, vertex) pairs sorted by vertex."""
+
+    level: int
+    muscles: np.ndarray          # (Mk,) indices into the rig's muscles
+    vertices: np.ndarray         # (nU,) flat level-k vertex indices touched by any muscle
+    starts: np.ndarray           # (nU,) first entry of each vertex
+    ent_vertex: np.ndarray       # (E,) index into ``vertices``
+    ent_muscle: np.ndarray       # (E,) index into ``muscles``
+    w_target: np.ndarray         # (E, 1, 1)
+    w_axis: np.ndarray
+    w_linear: np.ndarray         # already divided by L
+    bulge: np.ndarray            # (E, 1) Type I profile
+    type_i: np.ndarray           # (E, 1) 0/1
+    type_ii_sign: np.ndarray     # (E, 1) 0 / +1 / -1 (pinned flattens)
+    type_iii: np.ndarray         # (E, 1) bool
+    stencil: sp.csr_matrix       # (3 nU, n_k) position, d/du, d/dv at the touched vertices
+    ends: tuple[tuple[int, sp.csr_matrix, np.ndarray], ...]   # (level, rows, slots of 2 Mk)
+    target_ratio: np.ndarray     # (Mk, 1, 1)
+
+    @cached_property
+    def has_axis(self) -> bool:
+        return bool(np.any(self.w_axis))
+
+    @cached_property
+    def has_type_i(self) -> bool:
+        return bool(np.any(self.type_i))
+
+    @cached_property
+    def has_type_ii(self) -> bool:
+        return bool(np.any(self.type_ii_sign))
+
+    @cached_property
+    def has_type_iii(self) -> bool:
+        return bool(np.any(self.type_iii))
+
+    @cached_property
+    def type_iii_f(self) -> np.ndarray:
+        return self.type_iii.astype(np.float64)
+
+    @cached_property
+    def not_iii_f(self) -> np.ndarray:
+        return 1.0 - self.type_iii.astype(np.float64)
+
+    @cached_property
+    def type_i_bulge(self) -> np.ndarray:
+        return self.type_i * self.bulge
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (faster than ``np.cross`` for many small vectors)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    v /= np.maximum(np.sqrt(np.einsum("...i,...i->...", v, v)), eps)[..., None]
+    return v
+
+
+def surface_frame(su: np.ndarray, sv: np.ndarray):
+    """Unit t_u, t_v, n from derivatives ``(..., 3)`` (as ``frames_from_derivatives``)."""
+    tu = _unit(su.copy())
+    n = _unit(_cross(su, sv))
+    return tu, _cross(n, tu), n
+
+
+def plan_workspace(plan: LevelPlan, nf: int) -> dict[str, np.ndarray]:
+    """Preallocated buffers for :func:`level_displacements` over ``nf`` frames."""
+    e, nu, mk = len(plan.ent_vertex), len(plan.vertices), len(plan.muscles)
+    ws = {"PD": np.empty((3 * nu, nf * 3))}
+    ws.update({name: np.empty((nu, nf, 3)) for name in ("N", "total")})
+    ws.update({name: np.empty((nu, nf)) for name in ("largest", "length")})
+    ws.update({name: np.empty((mk, nf, 3)) for name in ("target", "axis")})
+    ws["ends"] = np.empty((2 * mk, nf, 3))
+    ws.update({name: np.empty((e, nf, 3)) for name in ("pull", "normal", "out")})
+    ws.update({name: np.empty((e, nf)) for name in ("s1", "s2", "s3", "s4")})
+    return ws
+
+
+def interact(d: np.ndarray, starts: np.ndarray, ws: dict[str, np.ndarray]) -> np.ndarray:
+    """Combine per-entry displacements ``(E, F, 3)`` sorted by vertex into ``(nU, F, 3)``.
+
+    The result lives in ``ws["total"]`` (overwritten by the next call).
+    """
+    total, largest, length, lens = ws["total"], ws["largest"], ws["length"], ws["s1"]
+    np.add.reduceat(d, starts, axis=0, out=total)
+    _norm(d, lens)
+    np.maximum.reduceat(lens, starts, axis=0, out=largest)
+    _norm(total, length)
+    np.minimum(largest, length, out=largest)
+    np.maximum(length, _TINY, out=length)
+    largest /= length
+    total *= largest[..., None]
+    return total
+
+
+def _norm(v: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Lengths of the vectors ``v (..., 3)`` into ``out (...)``."""
+    np.einsum("...i,...i->...", v, v, out=out)
+    return np.sqrt(out, out=out)
+
+
+def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
+                        bulge_gains: np.ndarray, ws: dict[str, np.ndarray], nf: int,
+                        pull_only: bool = False) -> np.ndarray:
+    """Per-entry displacements ``(E, F, 3)`` of the muscles of one level.
+
+    Parameters
+    ----------
+    xs : per-level nets, each ``(n_j, F * 3)`` point-major (``xs[j]`` for every level ``j``
+        up to ``plan.level``)
+    a : (Mk, F) activations of the level's muscles
+    gains, bulge_gains : (Mk,) cm
+    ws : buffers from :func:`plan_workspace`; the result is ``ws["out"]``
+    pull_only : leave out the Type I/II normal terms (the calibration measures the pull alone)
+    """
+    xk = xs[plan.level]
+    nu = len(plan.vertices)
+    p, su, sv = spmm(plan.stencil, xk, ws["PD"]).reshape(3, nu, nf, 3)
+    n = _cross_into(su, sv, ws["N"])
+    s1, s2, s3, s4 = ws["s1"], ws["s2"], ws["s3"], ws["s4"]
+    ln = _norm(n, s1[:nu])
+    np.maximum(ln, _TINY, out=ln)
+    n /= ln[..., None]
+    # the muscles' ends on their levels' current surfaces, targets and axes
+    ends = ws["ends"]
+    for j, rows, slots in plan.ends:
+        ends[slots] = (rows @ xs[j]).reshape(-1, nf, 3)
+    mk = len(plan.muscles)
+    ea, eb = ends[:mk], ends[mk:]
+    axis, target = ws["axis"], ws["target"]
+    np.subtract(eb, ea, out=axis)
+    np.multiply(axis, plan.target_ratio, out=target)
+    target += ea
+    la = _norm(axis, s1[:mk])
+    np.maximum(la, _TINY, out=la)
+    axis /= la[..., None]
+    em, ev = plan.ent_muscle, plan.ent_vertex
+    pull, normal, out = ws["pull"], ws["normal"], ws["out"]
+    # pull = a * gain * (w_target unit(T - P) + w_linear (T - P) / L + w_axis e)
+    np.take(target, em, axis=0, out=pull, mode="clip")
+    np.take(p, ev, axis=0, out=out, mode="clip")
+    pull -= out
+    dist = _norm(pull, s1)
+    np.maximum(dist, _TINY, out=dist)
+    np.divide(plan.w_target[:, :, 0], dist, out=s1)
+    s1 += plan.w_linear[:, :, 0]
+    pull *= s1[..., None]
+    if plan.has_axis:
+        np.take(axis, em, axis=0, out=out, mode="clip")
+        out *= plan.w_axis
+        pull += out
+    np.take(a * gains[:, None], em, axis=0, out=s2, mode="clip")
+    pull *= s2[..., None]
+    np.take(n, ev, axis=0, out=normal, mode="clip")
+    # h = normal term: pn for types I/II (kept), bulge (I), |pull| (II)
+    h = s4
+    if plan.has_type_iii:
+        np.einsum("efi,efi->ef", pull, normal, out=s2)          # pn
+        np.multiply(normal, s2[..., None], out=out)
+        np.subtract(pull, out, out=out)                          # tangential part
+        plen = _norm(pull, s1)
+        tlen = _norm(out, s3)
+        np.maximum(tlen, _TINY, out=tlen)
+        np.divide(plen, tlen, out=s3)
+        np.minimum(s3, TYPE_III_MAX_STRETCH, out=s3)
+        s3 *= plan.type_iii_f
+        s3 += plan.not_iii_f                                     # ratio: 1 unless Type III
+        out *= s3[..., None]
+        np.multiply(s2, plan.not_iii_f, out=h)
+    else:
+        out[...] = pull
+        h[...] = 0.0
+        if not pull_only and plan.has_type_ii:
+            _norm(pull, s1)
+    if not pull_only:
+        if plan.has_type_i:
+            np.take(thickening(a) * bulge_gains[:, None], em, axis=0, out=s2, mode="clip")
+            s2 *= plan.type_i_bulge
+            h += s2
+        if plan.has_type_ii:
+            np.multiply(s1, plan.type_ii_sign, out=s2)            # s1 holds |pull|
+            h += s2
+    normal *= h[..., None]
+    out += normal
+    return out
+
+
+def build_level_plan(hs: HierarchicalSurface, k: int, idx: list[int],
+                     muscles: Sequence[Muscle], fields: list[MuscleField],
+                     lengths: np.ndarray) -> LevelPlan:
+    """Stack the fields of the level-k muscles ``idx`` into one :class:`LevelPlan`."""
+    mk = len(idx)
+    ent_v, ent_m, wt, wa, wl, bu, ti, t2, t3 = ([] for _ in range(9))
+    for j, (mi, f) in enumerate(zip(idx, fields)):
+        m = muscles[mi]
+        e = len(f.vertices)
+        ent_v.append(f.vertices)
+        ent_m.append(np.full(e, j))
+        wt.append(f.w_target)
+        wa.append(f.w_axis)
+        wl.append(f.w_linear / lengths[mi])
+        bu.append(f.bulge)
+        ti.append(np.full(e, m.contraction == "typeI", dtype=np.float64))
+        sign = -1.0 if m.kind == "pinned" else 1.0
+        t2.append(np.full(e, sign if m.contraction == "typeII" else 0.0))
+        t3.append(np.full(e, m.contraction == "typeIII"))
+    ent_v = np.concatenate(ent_v)
+    # sort by vertex, then by muscle name: sums are bitwise independent of the muscle order
+    rank = np.argsort(np.argsort([muscles[mi].name for mi in idx], kind="stable"))
+    order = np.lexsort((rank[np.concatenate(ent_m)], ent_v))
+    ent_v = ent_v[order]
+    verts, starts, inv = np.unique(ent_v, return_index=True, return_inverse=True)
+
+    def col(parts, dims=2):
+        arr = np.concatenate(parts)[order]
+        return arr.reshape(-1, *([1] * (dims - 1)))
+
+    nodes = node_parameters(hs, k)[verts]
+    stencil = sp.vstack([basis_rows(hs, k, nodes), basis_rows(hs, k, nodes, (1, 0)),
+                         basis_rows(hs, k, nodes, (0, 1))], format="csr")
+    # end points, grouped by the level whose surface carries them
+    slots_by_level: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for j, f in enumerate(fields):
+        for s in range(2):
+            slots_by_level.setdefault(f.ends_level[s], []).append((s * mk + j, f.ends_uv[s]))
+    ends = []
+    for lev, items in sorted(slots_by_level.items()):
+        slots = np.array([s for s, _ in items])
+        uv = np.array([u for _, u in items])
+        ends.append((lev, basis_rows(hs, lev, uv), slots))
+    tr = np.array([f.target_ratio for f in fields]).reshape(mk, 1, 1)
+    return LevelPlan(k, np.asarray(idx), verts, starts.astype(np.int64), inv.astype(np.int64),
+                     np.concatenate(ent_m)[order].astype(np.int64),
+                     col(wt, 3), col(wa, 3), col(wl, 3), col(bu), col(ti), col(t2),
+                     col(t3).astype(bool), stencil, tuple(ends), tr)
+
+
+def calibrate_level(hs: HierarchicalSurface, plan: LevelPlan, neutral: list[np.ndarray],
+                    muscles: Sequence[Muscle], fields: Sequence[MuscleField],
+                    lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pull gains and Type I bulge gains ``(Mk,)`` of one level, on the neutral surface.
+
+    The pull gain makes each muscle's pull at its reference point (on its level's surface)
+    the normalized travel; the bulge gain makes the Type I bulge at the insertion
+    ``skin_thickness * L`` per unit thickening.
+    """
+    k = plan.level
+    mk = len(muscles)
+    xs = [n.reshape(-1, 3) for n in neutral]
+    d = level_displacements(plan, xs, np.ones((mk, 1)), np.ones(mk), np.zeros(mk),
+                            plan_workspace(plan, 1), 1, pull_only=True)[:, 0].copy()
+    gains = np.ones(mk)
+    bulge = np.zeros(mk)
+    verts = plan.vertices[plan.ent_vertex]
+    for j, (m, f) in enumerate(zip(muscles, fields)):
+        sel = plan.ent_muscle == j
+        ref = basis_rows(hs, k, f.ref_uv[None])
+        w = np.asarray(ref[:, verts[sel]].todense()).ravel()
+        moved = float(np.linalg.norm(w @ d[sel]))
+        if f.ref_travel < 0:      # sphincter: contract the reference ring by 25%
+            centre = basis_rows(hs, k, f.ends_uv[:1]) @ xs[k]
+            travel = MAX_SHORTENING * float(np.linalg.norm(ref @ xs[k] - centre))
+        else:
+            travel = f.ref_travel * lengths[j]
+        if not moved > 1e-12 * lengths[j]:
+            raise MuscleError(f"muscle {m.name!r}: it does not move its reference point; its "
+                              f"area of influence is too small for level {k}")
+        gains[j] = travel / moved
+        wb = np.asarray(basis_rows(hs, k, f.bulge_uv[None])[:, verts[sel]].todense()).ravel()
+        level_bulge = abs(float(wb @ plan.bulge[sel, 0]))
+        bulge[j] = m.skin_thickness * lengths[j] / max(level_bulge, 1e-12)
+    return gains, bulge

@@ -1,0 +1,191 @@
+"""Posing the bone levels: jaw, head (neck) and eyes, vectorized over a leading frame axis.
+
+Conventions (centimetres, Y up, the face looks down +Z, the character's left is +X):
+
+- Rotations follow the right-hand rule about their axis. A positive pitch (about +X) turns
+  the face (or the gaze) down, a positive yaw (about +Y) turns it towards the character's
+  left (+X), a positive roll (about +Z) tilts the top of the head towards the character's
+  right (-X).
+- The head rotation is ``Ry(yaw) @ Rx(pitch) @ Rz(roll)`` about ``Bones.neck_pivot``.
+- 4x4 transforms act on column vectors: ``p' = T[:3, :3] @ p + T[:3, 3]`` (transpose them for
+  USD's row-vector matrices).
+
+The jaw rotates each level-0 control vertex about the hinge axis by ``weight * angle`` and
+translates it forward (+Z) by ``weight * jaw_forward * angle / 30``; then the head rotates each
+vertex about the neck pivot by ``neck_weight * (pitch, yaw, roll)``. Finer levels follow through
+the hierarchy (paper §2.3.2), so the muscles attached to a moved level move with it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lw_usd.errors import MuscleError
+from lw_usd.muscles.bones import Bones
+
+__all__ = [
+    "JAW_FORWARD_REFERENCE_DEG",
+    "axis_angle_matrices",
+    "euler_matrices",
+    "pose_base_points",
+    "pose_eyes",
+    "jaw_transform",
+    "head_transform",
+]
+
+#: the jaw opening (degrees) at which the forward translation equals ``Bones.jaw_forward``
+JAW_FORWARD_REFERENCE_DEG = 30.0
+
+_FORWARD = np.array([0.0, 0.0, 1.0])
+
+
+def _frames(values, width: int | None, what: str) -> tuple[np.ndarray, bool]:
+    """Values as ``(F,)`` or ``(F, width)`` float64 and whether the input had a frame axis."""
+    arr = np.asarray(0.0 if values is None else values, dtype=np.float64)
+    if width is None:
+        batched = arr.ndim == 1
+        if arr.ndim > 1:
+            raise MuscleError(f'"{what}" must be a number or (F,) per frame, got shape {arr.shape}')
+        arr = arr.reshape(-1)
+    else:
+        if values is None:
+            arr = np.zeros(width)
+        batched = arr.ndim == 2
+        if arr.shape[-1:] != (width,) or arr.ndim > 2:
+            raise MuscleError(f'"{what}" must be ({width},) or (F, {width}) degrees, '
+                              f"got shape {arr.shape}")
+        arr = arr.reshape(-1, width)
+    if not np.all(np.isfinite(arr)):
+        raise MuscleError(f'"{what}" must be finite degrees, got {arr.tolist()}')
+    return arr, batched
+
+
+def axis_angle_matrices(axis: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` about a unit ``axis (3,)`` by ``angle_rad (...)``."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    a = np.asarray(angle_rad, dtype=np.float64)[..., None, None]
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(a) * kx + (1.0 - np.cos(a)) * (kx @ kx)
+
+
+def euler_matrices(pitch_yaw_roll_deg: np.ndarray) -> np.ndarray:
+    """``Ry(yaw) @ Rx(pitch) @ Rz(roll)`` as ``(..., 3, 3)`` from ``(..., 3)`` degrees."""
+    r = np.radians(np.asarray(pitch_yaw_roll_deg, dtype=np.float64))
+    rx = axis_angle_matrices(np.array([1.0, 0.0, 0.0]), r[..., 0])
+    ry = axis_angle_matrices(np.array([0.0, 1.0, 0.0]), r[..., 1])
+    rz = axis_angle_matrices(np.array([0.0, 0.0, 1.0]), r[..., 2])
+    return ry @ rx @ rz
+
+
+def _rigid(rot: np.ndarray, pivot: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+    """4x4 ``(..., 4, 4)``: rotate ``rot (..., 3, 3)`` about ``pivot``, then add ``shift``."""
+    lead = np.broadcast_shapes(rot.shape[:-2], np.shape(pivot)[:-1])
+    t = np.zeros((*lead, 4, 4))
+    t[..., :3, :3] = rot
+    t[..., :3, 3] = pivot - np.einsum("...ab,...b->...a", rot, pivot) + (
+        0.0 if shift is None else shift)
+    t[..., 3, 3] = 1.0
+    return t
+
+
+def pose_base_points(bones: Bones, base_points: np.ndarray, jaw_deg=0.0, neck_deg=None,
+                     *, out: np.ndarray | None = None) -> np.ndarray:
+    """Pose the level-0 control vertices by the jaw and the head rotation.
+
+    Parameters
+    ----------
+    bones : Bones
+    base_points : (nu0, nv0, 3) float64, cm   neutral level-0 control vertices
+    jaw_deg : float or (F,) float64, degrees   jaw opening (rotation about the hinge axis)
+    neck_deg : (3,) or (F, 3) float64, degrees (pitch, yaw, roll) of the head; default zero
+    out : (F, nu0, nv0, 3) float64, optional   preallocated result
+
+    Returns
+    -------
+    (nu0, nv0, 3) float64, cm when neither angle has a frame axis, else (F, nu0, nv0, 3).
+    """
+    bp = np.asarray(base_points, dtype=np.float64)
+    if bp.ndim != 3 or bp.shape[2] != 3 or bp.shape[:2] != np.shape(bones.jaw_weights):
+        raise MuscleError(f"base points must be (nu0, nv0, 3) matching the bone weights "
+                          f"{np.shape(bones.jaw_weights)}, got {bp.shape}")
+    jaw, jb = _frames(jaw_deg, None, "jaw")
+    neck, nb = _frames(neck_deg, 3, "neck")
+    nf = max(len(jaw), len(neck))
+    if len(jaw) not in (1, nf) or len(neck) not in (1, nf):
+        raise MuscleError(f'"jaw" and "neck" disagree in frames: {len(jaw)} vs {len(neck)}')
+    jaw = np.broadcast_to(jaw, (nf,))
+    neck = np.broadcast_to(neck, (nf, 3))
+    pts = bp.reshape(-1, 3)
+    wj = np.asarray(bones.jaw_weights, dtype=np.float64).reshape(-1)
+    wn = np.asarray(bones.neck_weights, dtype=np.float64).reshape(-1)
+    # jaw: per-vertex rotation by weight * angle about the hinge, plus forward translation
+    ang = np.radians(jaw)[:, None] * wj[None, :]                       # (F, n)
+    rj = axis_angle_matrices(bones.jaw_axis, ang)                       # (F, n, 3, 3)
+    piv = np.asarray(bones.jaw_pivot, dtype=np.float64)
+    p = np.einsum("fnab,nb->fna", rj, pts - piv) + piv
+    fwd = float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
+    p += fwd[..., None] * _FORWARD
+    # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot
+    rn = euler_matrices(neck[:, None, :] * wn[None, :, None])           # (F, n, 3, 3)
+    npiv = np.asarray(bones.neck_pivot, dtype=np.float64)
+    p = np.einsum("fnab,fnb->fna", rn, p - npiv) + npiv
+    res = p.reshape(nf, *bp.shape)
+    if out is not None:
+        out[...] = res
+        res = out
+    return res if (jb or nb) else res[0]
+
+
+def jaw_transform(bones: Bones, jaw_deg=0.0, neck_deg=None) -> np.ndarray:
+    """Rigid 4x4 of the jaw (the lower teeth), ``(4, 4)`` or ``(F, 4, 4)``.
+
+    With ``neck_deg`` the head rotation is composed on top (``head @ jaw``), which is what a
+    part bound to the jaw needs.
+    """
+    jaw, jb = _frames(jaw_deg, None, "jaw")
+    rot = axis_angle_matrices(bones.jaw_axis, np.radians(jaw))
+    shift = float(bones.jaw_forward) * (jaw / JAW_FORWARD_REFERENCE_DEG)[:, None] * _FORWARD
+    t = _rigid(rot, np.asarray(bones.jaw_pivot, dtype=np.float64), shift)
+    if neck_deg is not None:
+        h = head_transform(bones, neck_deg)
+        hb = h.ndim == 3
+        t = (h if hb else h[None]) @ t
+        jb = jb or hb
+    return t if jb else t[0]
+
+
+def head_transform(bones: Bones, neck_deg=None) -> np.ndarray:
+    """Rigid 4x4 of the skull (weight 1) about the neck pivot, ``(4, 4)`` or ``(F, 4, 4)``."""
+    neck, nb = _frames(neck_deg, 3, "neck")
+    t = _rigid(euler_matrices(neck), np.asarray(bones.neck_pivot, dtype=np.float64))
+    return t if nb else t[0]
+
+
+def pose_eyes(bones: Bones, gaze_deg=None, neck_deg=None) -> np.ndarray:
+    """Per-eye 4x4 transforms: rotate about the eye centre by the gaze, then follow the head.
+
+    Parameters
+    ----------
+    gaze_deg : (2,) or (F, 2) float64, degrees   (yaw, pitch), the same for both eyes
+    neck_deg : (3,) or (F, 3) float64, degrees   (pitch, yaw, roll) of the head
+
+    Returns
+    -------
+    (2, 4, 4) or (F, 2, 4, 4) float64; index 0 is the left eye (+X), 1 the right eye.
+    """
+    gaze, gb = _frames(gaze_deg, 2, "gaze")
+    h = head_transform(bones, neck_deg)
+    hb = h.ndim == 3
+    h = h if hb else h[None]
+    nf = max(len(gaze), len(h))
+    if len(gaze) not in (1, nf) or len(h) not in (1, nf):
+        raise MuscleError(f'"gaze" and "neck" disagree in frames: {len(gaze)} vs {len(h)}')
+    g = np.radians(gaze)
+    rot = (axis_angle_matrices(np.array([0.0, 1.0, 0.0]), g[:, 0])
+           @ axis_angle_matrices(np.array([1.0, 0.0, 0.0]), g[:, 1]))   # (Fg, 3, 3)
+    centres = np.asarray(bones.eye_centers, dtype=np.float64).reshape(2, 3)
+    eye = _rigid(rot[:, None], centres[None])                           # (Fg, 2, 4, 4)
+    t = h[:, None] @ eye
+    t = np.broadcast_to(t, (nf, 2, 4, 4)).copy()
+    return t if (gb or hb) else t[0]
