@@ -2,14 +2,24 @@
 
     lw anim SCRIPT.toml -o ANIM.usda
     lw anim --duration 10 --blink --say "Hello there" --emotion happiness:0.6 -o ANIM.usda
+    lw anim --duration 3 --say "Hello there" --audio none|auto|LINE.wav [--voice en-gb] -o A.usda
 
 The layer holds only ``over`` prims with time samples (muscle activations, jaw, neck, gaze),
-so the same layer drives every head and variant built with langwidere.
+so the same layer drives every head and variant built with langwidere. With audio it also
+holds a UsdMedia ``SpatialAudio`` prim ``<head>/Audio`` playing the line in sync.
+
+``--audio auto`` (the default with ``--say``) synthesizes ``<ANIM stem>.wav`` beside the
+layer with espeak-ng when it is installed and aligns the timing to it; without espeak-ng the
+timing comes from the duration model (one note on stderr). ``--audio none`` never
+synthesizes; ``--audio FILE.wav`` uses a recording of the line.
 """
 
 from __future__ import annotations
 
+import os
 import sys
+import warnings
+from dataclasses import replace
 from pathlib import Path
 
 from pipeline.common import check_output, make_parser, print_json
@@ -27,29 +37,56 @@ def _parser():
     p.add_argument("--say", metavar="TEXT", help="speak TEXT (phonemes -> visemes -> muscles)")
     p.add_argument("--emotion", action="append", default=[], metavar="NAME:INTENSITY",
                    help="hold an emotion (repeatable), e.g. happiness:0.7")
+    p.add_argument("--audio", metavar="auto|none|FILE.wav",
+                   help="sound of the --say line: synthesize with espeak-ng when installed "
+                        "(auto, the default), duration-model timing only (none), or a WAV "
+                        "recording whose speech sets the timing")
+    p.add_argument("--voice", metavar="V", help="espeak-ng voice for --audio auto (en-us)")
     p.add_argument("--seed", type=int, default=0, help="seed of all randomness (default 0)")
     p.add_argument("--head-prim", default="/Head", help="prim path of the head (default /Head)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     return p
 
 
-def build_performance(args):
-    """The :class:`~lw_usd.anim.Performance` the arguments ask for."""
+def _audio_mode(args) -> str:
+    """``auto``, ``none`` or the WAV path of ``--audio``."""
+    from lw_usd.errors import FileNotFound, UsageError
+
+    mode = args.audio or "auto"
+    if mode in ("auto", "none"):
+        return mode
+    if not args.say:
+        raise UsageError(f"--audio {mode}: expected --say TEXT (the line the recording times)")
+    if not Path(mode).is_file():
+        raise FileNotFound(f"@{mode}@: --audio: expected a WAV file, got no such file")
+    return mode
+
+
+def build_performance(args, audio_path: str | os.PathLike | None = None):
+    """The :class:`~lw_usd.anim.Performance` the arguments ask for.
+
+    ``audio_path`` is where ``auto`` audio is synthesized (the CLI: ``<ANIM stem>.wav``).
+    Audio paths in the result are relative to the script's folder (shortcut: the current
+    folder) or absolute.
+    """
     from lw_usd.anim import compile_script, make_performance, make_resolver, parse_emotion_option
+    from lw_usd.anim.audio import find_espeak
     from lw_usd.errors import UsageError
     from lw_usd.face.facs import au_table, emotion_table
 
     resolver = make_resolver(au_table(), emotion_table=emotion_table())
     if args.script:
-        if args.duration is not None or args.say or args.emotion or args.blink:
+        if (args.duration is not None or args.say or args.emotion or args.blink
+                or args.audio or args.voice):
             raise UsageError("give either SCRIPT or the shortcut options (--duration, --blink, "
-                             "--say, --emotion), not both")
+                             "--say, --emotion, --audio, --voice), not both; a script sets "
+                             "its audio with [speech] audio = ...")
         path = Path(args.script)
         if not path.is_file():
             from lw_usd.errors import FileNotFound
 
             raise FileNotFound(f"@{path}@: no such file")
-        return compile_script(path, resolver)
+        return compile_script(path, resolver, audio_path=audio_path)
     if args.duration is None:
         raise UsageError("give an animation SCRIPT or --duration SECONDS")
     if not args.duration > 0:
@@ -57,23 +94,49 @@ def build_performance(args):
     if not args.fps > 0:
         raise UsageError(f"--fps: expected > 0, got {args.fps}")
     emotions = [parse_emotion_option(e) for e in args.emotion]
+    mode = _audio_mode(args)
+    if mode == "auto" and args.say and (audio_path is None or find_espeak() is None):
+        if audio_path is not None:
+            sys.stderr.write("lw anim: espeak-ng not found; speech timing from the duration "
+                             "model, no audio\n")
+        mode = "none"
     return make_performance(args.duration, fps=args.fps, blink=args.blink, say=args.say,
-                            emotions=emotions, seed=args.seed, resolver=resolver)
+                            emotions=emotions, seed=args.seed, resolver=resolver,
+                            speech_audio=mode if args.say else None, voice=args.voice,
+                            audio_path=audio_path)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     inputs = [args.script] if args.script else []
+    if args.audio not in (None, "auto", "none"):
+        inputs.append(args.audio)
     out = check_output(args.output, inputs)
-    perf = build_performance(args)
+    wav = out.with_suffix(".wav")  # 'auto' speech; compile_script refuses to overwrite inputs
+    with warnings.catch_warnings(record=True) as caught:
+        from lw_usd.anim.timing import AnimationWarning
+
+        warnings.simplefilter("always", AnimationWarning)
+        perf = build_performance(args, audio_path=wav)
+    for w in caught:  # one line each on stderr (e.g. 'auto' audio without espeak-ng)
+        if issubclass(w.category, AnimationWarning):
+            sys.stderr.write(f"lw anim: {w.message}\n")
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    from lw_usd.anim.audio import relocate_audio
     from lw_usd.usd import write_animation
 
+    base = Path(args.script).parent if args.script else Path.cwd()
+    perf = replace(perf, audio=relocate_audio(perf.audio, base, out.absolute().parent))
     write_animation(perf, out, head_prim=args.head_prim)
     summary = {"output": str(out), "frames": int(perf.n_frames), "fps": perf.fps,
                "start": float(perf.frames[0]), "end": float(perf.frames[-1]),
-               "muscles": len(perf.muscles)}
+               "muscles": len(perf.muscles),
+               "audio": None if perf.audio is None else {"path": perf.audio.path,
+                                                         "offset": perf.audio.offset}}
     if args.json:
         print_json(summary)
     else:
-        print(f"wrote {out} ({perf.n_frames} frames at {perf.fps:g} fps)")
+        sound = "" if perf.audio is None else f", audio {perf.audio.path}"
+        print(f"wrote {out} ({perf.n_frames} frames at {perf.fps:g} fps{sound})")
     return 0

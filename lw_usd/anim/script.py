@@ -28,13 +28,16 @@ error is an :class:`~lw_usd.errors.AnimationError` naming ``@file@``, the key pa
 from __future__ import annotations
 
 import json
+import os
 import tomllib
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from lw_usd.anim.audio import find_espeak, synthesize_speech
 from lw_usd.anim.channels import MUSCLE_BASES, MUSCLE_NAMES, POSE_CHANNELS, parse_channel
 from lw_usd.anim.curves import Track, evaluate_track, evaluate_tracks, make_track
 from lw_usd.anim.emotion import (
@@ -54,11 +57,12 @@ from lw_usd.anim.periodic import (
     swallow_tracks,
     talking_spans,
 )
+from lw_usd.anim.phonemes import load_phone_data
 from lw_usd.anim.resolve import make_resolver
 from lw_usd.anim.schema import check_schema
 from lw_usd.anim.speech import Speech, make_speech
-from lw_usd.anim.timing import read_textgrid, read_timeline
-from lw_usd.errors import AnimationError
+from lw_usd.anim.timing import AnimationWarning, read_textgrid, read_timeline
+from lw_usd.errors import AnimationError, OutputError
 
 __all__ = ["Resolver", "load_script", "check_script", "compile_script", "tracks_to_performance",
            "Performance", "AudioRef"]
@@ -158,6 +162,18 @@ def _check_doc(doc: dict, where: str, base: Path) -> None:
         if "timing" in sp and not (base / sp["timing"]).is_file():
             raise AnimationError(f"{where}: {path}.timing: expected an existing file, got "
                                  f"@{base / sp['timing']}@")
+        if sp.get("audio", "none") not in ("auto", "none"):
+            if not (base / sp["audio"]).is_file():
+                raise AnimationError(f"{where}: {path}.audio: expected 'auto', 'none' or an "
+                                     f"existing WAV file, got @{base / sp['audio']}@")
+        if _wants_audio(sp) and not 0.02 <= sp.get("lead", 0.04) <= 0.06:
+            raise AnimationError(f"{where}: {path}.lead: expected 0.02..0.06 seconds with "
+                                 f"audio = {sp['audio']!r}, got {sp['lead']}")
+    voiced = [p for p, sp in _speech_tables(doc) if _wants_audio(sp)]
+    if len(voiced) > 1 or (voiced and "audio" in doc):
+        got = ", ".join(f"{p}.audio" for p in voiced) + (", audio" if "audio" in doc else "")
+        raise AnimationError(f"{where}: {voiced[-1]}.audio: expected one sound track (top-level "
+                             f"'audio' or one speech line's 'audio'), got {got}")
     for i, em in enumerate(doc.get("emotion", [])):
         path = f"emotion[{i}]"
         va = "valence" in em or "arousal" in em
@@ -237,18 +253,68 @@ def _speech_tables(doc: dict) -> list[tuple[str, dict]]:
     return [(f"speech[{i}]", x) for i, x in enumerate(sp)]
 
 
-def _speech(sp: dict, base: Path, fps: float) -> Speech:
+def _wants_audio(sp: dict) -> bool:
+    """Whether a speech line may carry a sound track (a file, or 'auto' for text)."""
+    mode = sp.get("audio", "none")
+    return mode not in ("auto", "none") or (mode == "auto" and "text" in sp)
+
+
+def _inputs(doc: dict, source, base: Path) -> list[Path]:
+    files = [Path(source)] if isinstance(source, str | Path) else []
+    if isinstance(doc.get("audio"), str | dict):
+        a = doc["audio"]
+        files.append(base / (a if isinstance(a, str) else a["path"]))
+    for _, sp in _speech_tables(doc):
+        files += [base / sp[k] for k in ("timing", "audio")
+                  if sp.get(k, "none") not in ("auto", "none")]
+    return files
+
+
+def _line_audio(sp: dict, path: str, where: str, dest: Path | None, inputs: list[Path]
+                ) -> Path | None:
+    """The WAV of a speech line: its file, a synthesized one ('auto'), or None."""
+    mode = sp.get("audio", "none")
+    if mode not in ("auto", "none"):
+        return None  # resolved by the caller (relative to the script)
+    if not _wants_audio(sp):
+        return None
+    if dest is None:
+        warnings.warn(f"{where}: {path}.audio: 'auto' has no WAV to write (pass audio_path); "
+                      f"speech timing from the duration model", AnimationWarning, stacklevel=3)
+        return None
+    if find_espeak() is None:
+        warnings.warn(f"{where}: {path}.audio: espeak-ng not found; speech timing from the "
+                      f"duration model, no audio", AnimationWarning, stacklevel=3)
+        return None
+    for src in inputs:
+        if src.resolve() == dest.resolve():
+            raise OutputError(f"{where}: {path}.audio: refusing to overwrite the input @{src}@ "
+                              f"with synthesized speech")
+    wpm = sp.get("words_per_minute") or load_phone_data()["words_per_minute"]
+    return synthesize_speech(sp["text"], dest, voice=sp.get("voice", "en-us"),
+                             words_per_minute=wpm)
+
+
+def _speech(sp: dict, base: Path, fps: float, wav: Path | None = None) -> Speech:
     opts = {k: sp[k] for k in ("lead", "intensity") if k in sp}
+    if sp.get("audio", "none") not in ("auto", "none"):
+        wav = base / sp["audio"]
     if "text" in sp:
-        return make_speech(sp["text"], start=sp.get("start", 0.0),
-                           words_per_minute=sp.get("words_per_minute"), **opts)
-    path = base / sp["timing"]
-    if path.suffix.lower() == ".textgrid" and "tier" in sp:
-        timeline = read_textgrid(path, tier=sp["tier"])
+        speech = make_speech(sp["text"], start=sp.get("start", 0.0),
+                             words_per_minute=sp.get("words_per_minute"), audio=wav, **opts)
     else:
-        timeline = read_timeline(path, fps=fps)
-    return make_speech(timeline, start=sp.get("start", 0.0),
-                       alphabet=sp.get("alphabet", "auto"), **opts)
+        path = base / sp["timing"]
+        if path.suffix.lower() == ".textgrid" and "tier" in sp:
+            timeline = read_textgrid(path, tier=sp["tier"])
+        else:
+            timeline = read_timeline(path, fps=fps)
+        speech = make_speech(timeline, start=sp.get("start", 0.0),
+                             alphabet=sp.get("alphabet", "auto"), audio=wav, **opts)
+    if speech.audio is not None:  # AudioRef paths are relative to the script
+        rel = sp["audio"] if sp["audio"] != "auto" else Path(os.path.relpath(
+            os.path.abspath(wav), os.path.abspath(base))).as_posix()
+        speech = replace(speech, audio=AudioRef(rel, speech.audio.offset))
+    return speech
 
 
 def _idle_tracks(doc: dict, t0: float, t1: float, spans: tuple, seed: int) -> list[Track]:
@@ -279,8 +345,8 @@ def _idle_tracks(doc: dict, t0: float, t1: float, spans: tuple, seed: int) -> li
 
 
 def compile_script(source: str | Path | Mapping, resolver: Resolver | None = None, *,
-                   au_table: Mapping | None = None, emotion_table: Mapping | None = None
-                   ) -> Performance:
+                   au_table: Mapping | None = None, emotion_table: Mapping | None = None,
+                   audio_path: str | os.PathLike | None = None) -> Performance:
     """Compile a script into a :class:`Performance`.
 
     Parameters
@@ -289,14 +355,26 @@ def compile_script(source: str | Path | Mapping, resolver: Resolver | None = Non
     resolver : callable ``(channels) -> (muscles, jaw)``, optional
         Default: ``make_resolver(au_table, emotion_table=emotion_table)``.
     au_table, emotion_table : optional tables for the default resolver
+    audio_path : path, optional
+        Where a speech line with ``audio = "auto"`` is synthesized (when espeak-ng is on
+        PATH); default ``<script stem>.wav`` beside a script file. Without espeak-ng, or
+        for a dict without ``audio_path``, such a line keeps duration-model timing and an
+        :class:`~.timing.AnimationWarning` says so.
 
     Raises
     ------
     AnimationError
-        Invalid script (file, key path, expected vs got) or unreadable timing file.
+        Invalid script (file, key path, expected vs got), unreadable timing or WAV file,
+        espeak-ng failing.
+    OutputError
+        The synthesized WAV would overwrite one of the script's inputs.
     """
     doc, where, base = load_script(source)
     _check_doc(doc, where, base)
+    if audio_path is not None:
+        dest: Path | None = Path(audio_path)
+    else:
+        dest = base / f"{Path(source).stem}.wav" if isinstance(source, str | Path) else None
     fps = float(doc.get("fps", 24.0))
     seed = int(doc.get("seed", 0))
     user: list[Track] = []  # [[track]] entries layer last, over every generator
@@ -307,7 +385,9 @@ def compile_script(source: str | Path | Mapping, resolver: Resolver | None = Non
                                mode=tr.get("mode", "add"), weight=tr.get("weight", 1.0),
                                extrapolate=tr.get("extrapolate", "hold")))
     tracks: list[Track] = []
-    speeches = [_speech(sp, base, fps) for _, sp in _speech_tables(doc)]
+    inputs = _inputs(doc, source, base)
+    speeches = [_speech(sp, base, fps, _line_audio(sp, p, where, dest, inputs))
+                for p, sp in _speech_tables(doc)]
     spans: tuple = ()
     for speech in speeches:
         tracks += speech.tracks
@@ -344,6 +424,7 @@ def compile_script(source: str | Path | Mapping, resolver: Resolver | None = Non
         audio = AudioRef(audio, 0.0)
     elif isinstance(audio, dict):
         audio = AudioRef(audio["path"], float(audio.get("offset", 0.0)))
+    audio = next((sp.audio for sp in speeches if sp.audio is not None), audio)
     speaking = None
     if speeches:
         speaking = np.max([evaluate_track(sp.activity, times) for sp in speeches], axis=0)

@@ -8,6 +8,7 @@ same :class:`~.performance.Performance`.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 
 from lw_usd.anim.channels import EMOTIONS
@@ -45,7 +46,8 @@ def shortcut_script(duration: float, *, fps: float = 24.0, blink: bool = True,
                     seed: int = 0, state: str = "rest", saccades: bool = True,
                     breathing: bool = True, swallow: bool = True, speech_start: float = 0.3,
                     lead: float = 0.04, words_per_minute: float | None = None,
-                    audio: str | None = None) -> dict:
+                    audio: str | None = None, speech_audio: str | None = None,
+                    voice: str | None = None) -> dict:
     """The script document equivalent to :func:`make_performance`'s arguments."""
     doc: dict = {"version": 1, "fps": float(fps), "duration": float(duration), "seed": int(seed),
                  "state": state}
@@ -61,6 +63,10 @@ def shortcut_script(duration: float, *, fps: float = 24.0, blink: bool = True,
         doc["speech"] = {"text": say, "start": float(speech_start), "lead": float(lead)}
         if words_per_minute is not None:
             doc["speech"]["words_per_minute"] = float(words_per_minute)
+        if speech_audio is not None:
+            doc["speech"]["audio"] = os.fspath(speech_audio)
+        if voice is not None:
+            doc["speech"]["voice"] = voice
     if emotions:
         doc["emotion"] = [{"name": n, "intensity": float(i), "start": 0.0} for n, i in emotions]
     if audio:
@@ -74,7 +80,9 @@ def make_performance(duration: float, fps: float = 24.0, blink: bool = True,
                      breathing: bool = True, swallow: bool = True, speech_start: float = 0.3,
                      lead: float = 0.04, words_per_minute: float | None = None,
                      audio: str | None = None, resolver: Resolver | None = None,
-                     au_table: Mapping | None = None) -> Performance:
+                     au_table: Mapping | None = None, speech_audio: str | None = None,
+                     voice: str | None = None, audio_path: str | os.PathLike | None = None
+                     ) -> Performance:
     """A Performance of ``duration`` seconds with idle motion, optional speech and emotions.
 
     Parameters
@@ -91,11 +99,18 @@ def make_performance(duration: float, fps: float = 24.0, blink: bool = True,
     words_per_minute : float, optional
     audio : str, optional          sound file; offset = ``speech_start`` when ``say``
     resolver, au_table : see :func:`~.script.compile_script`
+    speech_audio : {"auto", "none"} or a WAV path, optional
+        The spoken line's sound (``[speech] audio``; default none: duration-model timing):
+        ``"auto"`` synthesizes it with espeak-ng into ``audio_path`` when espeak-ng is
+        installed, a WAV path (relative to the current folder) is aligned to.
+    voice : str, optional          espeak-ng voice (default en-us)
+    audio_path : path, optional    where ``"auto"`` writes the WAV
     """
     for name, intensity in emotions:
         parse_emotion_option(f"{name}:{intensity}")
     doc = shortcut_script(duration, fps=fps, blink=blink, say=say, emotions=emotions, seed=seed,
                           state=state, saccades=saccades, breathing=breathing, swallow=swallow,
                           speech_start=speech_start, lead=lead,
-                          words_per_minute=words_per_minute, audio=audio)
-    return compile_script(doc, resolver, au_table=au_table)
+                          words_per_minute=words_per_minute, audio=audio,
+                          speech_audio=speech_audio, voice=voice)
+    return compile_script(doc, resolver, au_table=au_table, audio_path=audio_path)

@@ -16,19 +16,25 @@ Pipeline (data in ``data/visemes.json``):
    ``articulation`` table.
 
 :func:`make_speech` runs all three and returns tracks for :func:`~.curves.evaluate_tracks`.
+Given the line's recording (``audio``, a WAV), text timing from the duration model is
+aligned to the speech found in it (:func:`~.audio.align_timeline`) and the result carries an
+:class:`~.performance.AudioRef` placing the file on the performance clock.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
 import numpy as np
 
+from lw_usd.anim.audio import align_timeline, speech_segments
 from lw_usd.anim.channels import MUSCLE_NAMES, VISEMES, expand_muscle
 from lw_usd.anim.curves import Track, sample_track
+from lw_usd.anim.performance import AudioRef
 from lw_usd.anim.phonemes import strip_stress, text_to_timeline
 from lw_usd.anim.timing import RHUBARB_SHAPES, PhoneTimeline
 from lw_usd.errors import AnimationError
@@ -74,12 +80,14 @@ class Speech:
     activity : Track             channel ``speech:activity``, 1 while speaking, 0 in pauses
     phones : PhoneTimeline       the input phones (or shapes)
     visemes : PhoneTimeline      viseme segments after diphthong splitting
+    audio : AudioRef or None     the line's recording on the performance clock
     """
 
     tracks: tuple[Track, ...]
     activity: Track
     phones: PhoneTimeline
     visemes: PhoneTimeline
+    audio: AudioRef | None = None
 
 
 def _alphabet(labels: tuple[str, ...]) -> str:
@@ -265,7 +273,8 @@ def speech_activity(visemes: PhoneTimeline, times: np.ndarray, *, ramp: float = 
 
 def make_speech(source: str | PhoneTimeline, *, start: float = 0.0, lead: float = 0.04,
                 intensity: float = 1.0, words_per_minute: float | None = None,
-                alphabet: str = "auto", rate: float = 120.0) -> Speech:
+                alphabet: str = "auto", rate: float = 120.0,
+                audio: str | os.PathLike | None = None) -> Speech:
     """Speech tracks from text or a phone timeline.
 
     Parameters
@@ -276,14 +285,32 @@ def make_speech(source: str | PhoneTimeline, *, start: float = 0.0, lead: float 
     intensity : float         articulation gain
     words_per_minute : float, optional   text only
     rate : float, Hz          internal sampling rate of the generated tracks
+    audio : path of a WAV, optional
+        The line's recording. Text: the duration-model phones are aligned to the speech
+        found in the file (:func:`~.audio.speech_segments`, :func:`~.audio.align_timeline`)
+        and ``start`` is where its speech onset falls, so the file plays from
+        ``start - onset``. Timeline: its times are taken as times in the file, which plays
+        from ``start``. Requires ``lead`` in 0.02..0.06.
     """
     if not 0.0 <= lead <= 0.2:
         raise AnimationError(f"speech lead: expected 0..0.2 seconds, got {lead}")
+    if audio is not None and not 0.02 <= lead <= 0.06:
+        raise AnimationError(f"speech lead: expected 0.02..0.06 seconds with audio, got {lead}")
+    ref = None
     if isinstance(source, str):
         phones = text_to_timeline(source, start=start, words_per_minute=words_per_minute)
+        if audio is not None and len(phones):
+            seg = speech_segments(audio)
+            aligned = align_timeline(phones, seg)
+            shift = start - float(seg[0, 0])
+            phones = PhoneTimeline(aligned.starts + shift, aligned.ends + shift,
+                                   aligned.labels, aligned.source)
+            ref = AudioRef(os.fspath(audio), shift)
     else:
         phones = PhoneTimeline(source.starts + start, source.ends + start, source.labels,
                                source.source)
+        if audio is not None:
+            ref = AudioRef(os.fspath(audio), float(start))
     vis, scale = to_visemes(phones, alphabet=alphabet)
     if len(vis) == 0:
         t = np.array([start, start + 1.0])
@@ -294,4 +321,4 @@ def make_speech(source: str | PhoneTimeline, *, start: float = 0.0, lead: float 
     tracks = [sample_track(f"muscle:{m}", t, muscles[m]) for m in MUSCLE_NAMES if m in muscles]
     tracks.append(sample_track("jaw", t, jaw))
     act = sample_track("speech:activity", t, speech_activity(vis, t + lead))
-    return Speech(tuple(tracks), act, phones, vis)
+    return Speech(tuple(tracks), act, phones, vis, ref)

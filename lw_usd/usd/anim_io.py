@@ -8,17 +8,28 @@ over any head built with the same anatomical muscle names::
         float3 lw:neck:rotate.timeSamples = {...}
         float2 lw:gaze.timeSamples = {...}
         over "Muscles" { over "ZygomaticMajor_L" { float lw:muscle:activation.timeSamples = ... } }
+        def SpatialAudio "Audio" { uniform asset filePath = @./line.wav@ ... }   # with audio
     }
+
+A performance with audio also gets one UsdMedia ``SpatialAudio`` prim, ``<head>/Audio``
+(a ``def`` inside the head's over, so it travels with the head when the layer is sublayered
+or referenced through its defaultPrim): ``filePath`` relative to the layer,
+``auralMode = "nonSpatial"``, ``playbackMode = "onceFromStartToEnd"``, ``startTime`` the
+time code at which the file starts (``offset * fps``), ``endTime`` where it ends (its length
+from the WAV header, clipped to the last frame; the last frame when the file cannot be read)
+and ``mediaOffset`` seconds skipped when the sound starts before the first frame.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import wave
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd
+from pxr import Gf, Sdf, Usd, UsdMedia
 
 from lw_usd.errors import AnimationError, FaceError, MissingPrim, NonFiniteValue
 from lw_usd.usd.attrs import Context, read_attr, value_or_raise
@@ -36,12 +47,14 @@ from lw_usd.usd.stage_io import (
     tf_errors,
 )
 
-__all__ = ["write_animation", "read_animation", "POSE_ATTRIBUTES", "ACTIVATION"]
+__all__ = ["write_animation", "read_animation", "POSE_ATTRIBUTES", "ACTIVATION", "AUDIO_NAME"]
 
 #: pose attribute of each performance key, and its per-frame shape
 POSE_ATTRIBUTES = {"jaw": ("lw:jaw:open", ()), "neck": ("lw:neck:rotate", (3,)),
                    "gaze": ("lw:gaze", (2,))}
 ACTIVATION = "lw:muscle:activation"
+#: name of the SpatialAudio child of the head
+AUDIO_NAME = "Audio"
 
 _ALL = Usd.PrimAllPrimsPredicate
 
@@ -75,7 +88,9 @@ def write_animation(performance_like, path: str | os.PathLike,
         ``fps`` (float > 0), ``frames (F,)`` time codes (strictly increasing),
         ``muscles {name: (F,)}`` activations in [0, 1], ``jaw (F,)`` degrees,
         ``neck (F, 3)`` degrees, ``gaze (F, 2)`` degrees (``jaw``, ``neck``, ``gaze`` may be
-        None or absent: not animated).
+        None or absent: not animated), optionally ``audio``: an ``AudioRef`` or mapping with
+        ``path`` (absolute, or relative to the layer's folder) and ``offset`` (seconds on
+        the performance clock where the file starts), written as ``<head>/Audio``.
     path : str or os.PathLike   .usda, .usdc or .usd
     head_prim : the head's prim path in the stages this layer will compose into
 
@@ -121,6 +136,7 @@ def write_animation(performance_like, path: str | os.PathLike,
             raise FaceError(f"performance muscles {by_prim[prim_name][0]!r} and {name!r}: "
                             f"expected distinct prim names, got {prim_name!r} for both")
         by_prim[prim_name] = (name, values)
+    audio = _audio_fields(_field(performance_like, "audio"))
     pose = {}
     for key, (attr_name, shape) in POSE_ATTRIBUTES.items():
         value = _field(performance_like, key)
@@ -144,11 +160,76 @@ def write_animation(performance_like, path: str | os.PathLike,
             for prim_name, (_, values) in by_prim.items():
                 spec = Sdf.CreatePrimInLayer(layer, scope.path.AppendChild(prim_name))
                 _samples(spec, ACTIVATION, times, values)
+        if audio is not None:
+            _write_audio(head_spec, audio, path, fps, times)
     save_stage(stage, path)
     return pin_stage(stage.GetPrimAtPath(head), stage)
 
 
 _GF = {(): float, (2,): Gf.Vec2f, (3,): Gf.Vec3f}
+
+
+def _audio_fields(audio) -> tuple[str, float] | None:
+    if audio is None:
+        return None
+    path, offset = _field(audio, "path"), _field(audio, "offset", 0.0)
+    if not isinstance(path, str | os.PathLike) or not os.fspath(path):
+        raise AnimationError(f"performance audio path: expected a file path, got {path!r}")
+    try:
+        offset = float(offset)
+    except (TypeError, ValueError):
+        raise AnimationError(f"performance audio offset: expected seconds, got {offset!r}"
+                             ) from None
+    if not math.isfinite(offset):
+        raise AnimationError(f"performance audio offset: expected a finite number, got {offset}")
+    return os.fspath(path), offset
+
+
+def _asset_path(path: str, layer_path: str | os.PathLike) -> str:
+    """``path`` (absolute, or relative to the layer's folder) as a layer-relative asset."""
+    if os.path.isabs(path):
+        try:
+            path = os.path.relpath(path, Path(os.fspath(layer_path)).absolute().parent)
+        except ValueError:  # another drive
+            return Path(path).as_posix()
+    rel = Path(os.path.normpath(path)).as_posix()
+    return rel if rel.startswith("../") else f"./{rel}"
+
+
+def _wav_seconds(path: Path) -> float | None:
+    try:
+        with wave.open(str(path), "rb") as w:
+            return w.getnframes() / float(w.getframerate())
+    except (OSError, EOFError, wave.Error, ZeroDivisionError):
+        return None
+
+
+def _write_audio(head_spec: Sdf.PrimSpec, audio: tuple[str, float], layer_path,
+                 fps: float, times: list[float]) -> None:
+    """``def SpatialAudio "Audio"`` under the head, its sound starting at ``offset`` s."""
+    path, offset = audio
+    asset = _asset_path(path, layer_path)
+    start = round(offset * fps, 6)
+    media = 0.0
+    if start < times[0]:  # starts before the first frame: skip into the file
+        start, media = times[0], round(times[0] / fps - offset, 9)
+    file = Path(Path(os.fspath(layer_path)).absolute().parent, asset)
+    seconds = _wav_seconds(file)
+    end = times[-1] if seconds is None else min(times[-1], round(
+        (offset + seconds) * fps, 6))
+    end = max(end, start)
+    spec = Sdf.PrimSpec(head_spec, AUDIO_NAME, Sdf.SpecifierDef, "SpatialAudio")
+    names = Sdf.ValueTypeNames
+    values = [("filePath", names.Asset, Sdf.AssetPath(asset)),
+              ("auralMode", names.Token, UsdMedia.Tokens.nonSpatial),
+              ("playbackMode", names.Token, UsdMedia.Tokens.onceFromStartToEnd),
+              ("startTime", names.TimeCode, Sdf.TimeCode(start)),
+              ("endTime", names.TimeCode, Sdf.TimeCode(end))]
+    if media:
+        values.append(("mediaOffset", names.Double, media))
+    for name, type_name, value in values:
+        attr = Sdf.AttributeSpec(spec, name, type_name, Sdf.VariabilityUniform)
+        attr.default = value
 
 
 def _samples(prim_spec: Sdf.PrimSpec, name: str, times: list[float], values: np.ndarray) -> None:
@@ -181,7 +262,10 @@ def read_animation(stage: PathOrStage, head_prim: str | Sdf.Path | None = None,
     dict with ``fps`` (timeCodesPerSecond), ``frames (F,) float64``,
     ``muscles {name: (F,) float64}`` for every muscle prim under ``<head>/Muscles``,
     ``jaw (F,)``, ``neck (F, 3)``, ``gaze (F, 2)`` (float64 of the stored float values;
-    schema defaults where unauthored).
+    schema defaults where unauthored), and ``audio``: None, or for the first SpatialAudio
+    child of the head with a ``filePath`` ``{"path": absolute file path, "asset": the
+    authored asset path, "offset": seconds where the file starts (startTime / fps -
+    mediaOffset), "prim": path}``.
 
     Raises
     ------
@@ -200,7 +284,31 @@ def read_animation(stage: PathOrStage, head_prim: str | Sdf.Path | None = None,
             out[key] = _read_series(stage, head, attr_name, times, shape)
         out["muscles"] = {name: _read_series(stage, prim, ACTIVATION, times, ())
                           for name, prim in muscles.items()}
+        out["audio"] = _read_audio(stage, head)
     return out
+
+
+def _read_audio(stage: Usd.Stage, head: Usd.Prim) -> dict | None:
+    for prim in head.GetFilteredChildren(_ALL):
+        if not prim.IsA(UsdMedia.SpatialAudio):
+            continue
+        sound = UsdMedia.SpatialAudio(prim)
+        attr = sound.GetFilePathAttr()
+        value = attr.Get()
+        asset = value.path if value else ""
+        if not asset:  # a sound prim without a sound is no audio reference
+            continue
+        resolved = value.resolvedPath
+        if not resolved:  # missing file: anchor to the layer that authored it
+            layer = next((s.layer for s in attr.GetPropertyStack() if s.HasDefaultValue()),
+                         None)
+            resolved = layer.ComputeAbsolutePath(asset) if layer else asset
+        start = float(sound.GetStartTimeAttr().Get().GetValue())
+        media = float(sound.GetMediaOffsetAttr().Get() or 0.0)
+        return {"path": os.path.normpath(resolved), "asset": asset,
+                "offset": start / float(stage.GetTimeCodesPerSecond()) - media,
+                "prim": str(prim.GetPath())}
+    return None
 
 
 def _find_anim_head(stage: Usd.Stage, head_prim) -> Usd.Prim:
