@@ -139,8 +139,9 @@ def bake_chunk(spec: BakeSpec, a: int, b: int) -> str:
     return os.fspath(path)
 
 
-def _frame_range(args, stage) -> tuple[int, int]:
+def _frame_range(args) -> tuple[int, int]:
     from lw_usd.errors import UsageError
+    from lw_usd.usd.shot_io import animation_range
 
     if args.frames:
         try:
@@ -151,9 +152,8 @@ def _frame_range(args, stage) -> tuple[int, int]:
         if last < first:
             raise UsageError(f"--frames: expected A <= B, got {args.frames!r}")
         return first, last
-    if stage.HasAuthoredTimeCodeRange():
-        return int(round(stage.GetStartTimeCode())), int(round(stage.GetEndTimeCode()))
-    return 0, 0
+    rng = animation_range(args.anims)
+    return (rng[0], rng[1]) if rng else (0, 0)
 
 
 def _executor(args, n_jobs: int):
@@ -210,8 +210,11 @@ def run_bake(args) -> dict:
     inputs = [args.head, *args.anims]
     out = check_output(args.output, inputs)
     stage = _compose(args.head, args.anims)
-    first, last = _frame_range(args, stage)
-    fps = float(args.fps or stage.GetTimeCodesPerSecond())
+    first, last = _frame_range(args)
+    from lw_usd.usd.shot_io import animation_range
+
+    rng = animation_range(args.anims)
+    fps = float(args.fps or (rng[2] if rng else 24.0))
     if not fps > 0:
         raise UsageError(f"--fps: expected > 0, got {fps}")
     from lw_usd.usd import read_head
@@ -253,14 +256,13 @@ def run_bake(args) -> dict:
         data = None
     import numpy as np
 
-    topology = None
-    if args.form == "cage":
-        ev = _job(spec)[0]
-        topology = ev.cage_topology()
+    ev = _job(spec)[0]
+    topology = ev.cage_topology() if args.form == "cage" else None
     write_shot(out, sublayers=[*args.anims, args.head],
                frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
                chunks=chunk_files, inline=data, topology=topology,
-               provenance={"bakeKey": key, "form": args.form})
+               provenance={"bakeKey": key, "form": args.form},
+               xform_prims=[p.name for p in ev.head.parts])
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),

@@ -28,8 +28,9 @@ from lw_usd.errors import OutputError
 from lw_usd.usd.schema import SCHEMA_VERSION
 from lw_usd.usd.stage_io import tf_errors
 
-__all__ = ["ChunkData", "write_chunk", "read_chunk_key", "write_shot", "CHUNK_KEY",
-           "write_floor_layer", "compose_layers", "ShotGeometry", "read_shot_geometry"]
+__all__ = ["animation_range", "ChunkData", "write_chunk", "read_chunk_key", "write_shot",
+           "CHUNK_KEY", "write_floor_layer", "compose_layers", "ShotGeometry",
+           "read_shot_geometry"]
 
 CHUNK_KEY = "langwidere:chunk"
 _VARYING = Sdf.VariabilityVarying
@@ -170,7 +171,8 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
                inline: ChunkData | Iterable[ChunkData] | None = None,
                head_prim: str = "/Head", skin: str = "Skin",
                topology: Mapping[str, np.ndarray] | None = None,
-               provenance: Mapping[str, str] | None = None) -> Path:
+               provenance: Mapping[str, str] | None = None,
+               xform_prims: Sequence[str] = ()) -> Path:
     """Write the shot's root layer.
 
     Parameters
@@ -182,6 +184,8 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     inline : the time samples, authored in the root layer itself (single-chunk bakes)
     topology : optional default-value overrides of the skin for the cage form
         (``faceVertexCounts``, ``faceVertexIndices``, ``st``); normals are then blocked
+    xform_prims : children of the head whose ``xformOp:transform`` is baked (their
+        ``xformOpOrder`` is uniform, so it is authored here: clips carry only time samples)
     """
     target = Path(os.fspath(path)).absolute()
     folder = target.parent
@@ -203,6 +207,8 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     layer.timeCodesPerSecond = float(fps)
     layer.framesPerSecond = float(fps)
     layer.defaultPrim = Sdf.Path(head_prim).name
+    layer.pseudoRoot.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.y)
+    layer.pseudoRoot.SetInfo(UsdGeom.Tokens.metersPerUnit, 0.01)
     data = {"langwidere:schemaVersion": SCHEMA_VERSION,
             "langwidere:toolVersion": lw_usd.__version__,
             "langwidere:generator": "lw bake"}
@@ -228,6 +234,14 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
                                              Sdf.ValueTypeNames.Normal3fArray))
         nrm.default = Sdf.ValueBlock()
+    for name in sorted(xform_prims):
+        spec = _over(layer, head.AppendChild(name))
+        order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)
+        layer.GetAttributeAtPath(order).default = Vt.TokenArray(["xformOp:transform"])
+        _attr(spec, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d)   # declared; clips fill it
+    for name, tname in ((UsdGeom.Tokens.points, Sdf.ValueTypeNames.Point3fArray),
+                        (UsdGeom.Tokens.extent, Sdf.ValueTypeNames.Float3Array)):
+        _attr(skin_spec, name, tname)
     if inline is not None:
         _author_blocks(layer, head, skin, inline)
         _save_layer(layer, target)
@@ -347,3 +361,30 @@ def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str
                        "indices": idx, "colors": _display_color(mesh, len(pts[0])),
                        "normals": np.stack(nrms) if nrms and len(nrms) == len(frames) else None})
     return ShotGeometry(frames, meshes)
+
+
+def animation_range(paths: Sequence[str | os.PathLike]) -> tuple[int, int, float] | None:
+    """The frame range and frames per second the animation layers author.
+
+    The union of their ``startTimeCode .. endTimeCode`` (or of their time samples when a layer
+    has no range), and the first layer's ``timeCodesPerSecond``; None without any.
+    """
+    lo, hi, fps = None, None, None
+    for p in paths:
+        layer = Sdf.Layer.FindOrOpen(os.fspath(p))
+        if layer is None:  # pragma: no cover - callers opened the stage already
+            continue
+        if fps is None and layer.HasTimeCodesPerSecond():
+            fps = float(layer.timeCodesPerSecond)
+        if layer.HasStartTimeCode() and layer.HasEndTimeCode():
+            a, b = float(layer.startTimeCode), float(layer.endTimeCode)
+        else:
+            times = sorted(layer.ListAllTimeSamples())
+            if not times:
+                continue
+            a, b = times[0], times[-1]
+        lo = a if lo is None else min(lo, a)
+        hi = b if hi is None else max(hi, b)
+    if lo is None:
+        return None
+    return int(np.floor(lo)), int(np.ceil(hi)), fps or 24.0

@@ -1,0 +1,189 @@
+"""``lw bake`` end to end: inline and chunked shots, resume, workers, determinism, safety."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+
+
+def _bake(head, anim, out, *extra):
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet", *extra]) == 0
+
+
+def _points(path, t, prim="/Head/Skin", attr="points"):
+    from pxr import Usd
+
+    import lw_usd.usd  # noqa: F401 - registers the schemas
+
+    stage = Usd.Stage.Open(str(path))
+    return np.array(stage.GetPrimAtPath(prim).GetAttribute(attr).Get(t))
+
+
+def _world(path, t, prim):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path))
+    return np.array(UsdGeom.Xformable(stage.GetPrimAtPath(prim)).ComputeLocalToWorldTransform(t))
+
+
+def _tree_bytes(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file() and p.suffix in (".usd", ".usdc",
+                                                                              ".usda")
+            and "shot" in p.as_posix()}
+
+
+def test_inline_and_chunked_shots_agree(small_shot_inputs, tmp_path):
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "one.usd")
+    _bake(head, anim, tmp_path / "many.usd", "--chunk", "3")
+    assert sorted(p.name for p in (tmp_path / "many.chunks").iterdir()) == [
+        "chunk_000000_000002.usdc", "chunk_000003_000005.usdc", "chunk_000006_000006.usdc",
+        "manifest.usda"]
+    for t in range(7):
+        a, b = _points(tmp_path / "one.usd", t), _points(tmp_path / "many.usd", t)
+        assert a.shape == b.shape and np.array_equal(a, b)
+        for prim in ("/Head/EyeL", "/Head/TeethLower"):
+            assert np.array_equal(_world(tmp_path / "one.usd", t, prim),
+                                  _world(tmp_path / "many.usd", t, prim))
+    # the animation moves the skin, the jaw moves the lower teeth
+    assert np.abs(_points(tmp_path / "many.usd", 6) - _points(tmp_path / "many.usd", 0)).max() > 0
+    assert np.abs(_world(tmp_path / "many.usd", 6, "/Head/TeethLower")[3, :3]).max() > 0.1
+
+
+def test_baked_points_equal_the_evaluator(small_shot_inputs, tmp_path):
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.face.evaluate import make_head_evaluator
+    from lw_usd.usd import read_head
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "s.usd", "--chunk", "2")
+    ev = make_head_evaluator(read_head(head))
+    perf = make_small_performance(7)
+    acts = ev.activation_matrix(perf["muscles"], 7)
+    block = ev.evaluate(acts, perf["jaw"], perf["neck"], perf["gaze"])
+    for t in range(7):
+        assert np.abs(_points(tmp_path / "s.usd", t) - block.points[t]).max() < 2e-5
+        ext = _points(tmp_path / "s.usd", t, attr="extent")
+        assert np.allclose(ext, block.extent[t])
+
+
+def test_validate_is_clean_on_shots(small_shot_inputs, tmp_path):
+    from lw_usd.usd import validate_stage
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "a.usd")
+    _bake(head, anim, tmp_path / "b.usd", "--chunk", "4")
+    _bake(head, anim, tmp_path / "c.usd", "--form", "cage")
+    for name in ("a.usd", "b.usd", "c.usd"):
+        errors = [f for f in validate_stage(tmp_path / name) if f.severity == "error"]
+        assert not errors, [str(f) for f in errors]
+
+
+def test_cage_form_is_the_finest_net(small_shot_inputs, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "c.usd", "--form", "cage")
+    stage = Usd.Stage.Open(str(tmp_path / "c.usd"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Head/Skin"))
+    assert mesh.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.catmullClark
+    pts = mesh.GetPointsAttr().Get(3)
+    assert len(pts) == 72 * 4 * 4     # 3 levels: (18*4) x (4*4)
+    assert max(mesh.GetFaceVertexIndicesAttr().Get()) == len(pts) - 1
+
+
+def test_resume_recomputes_only_missing_or_damaged_chunks(small_shot_inputs, tmp_path, capsys):
+    head, anim = small_shot_inputs
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    _bake(head, anim, ref / "shot.usd", "--chunk", "2")
+    out = tmp_path / "run"
+    out.mkdir()
+    _bake(head, anim, out / "shot.usd", "--chunk", "2")
+    chunks = sorted((out / "shot.chunks").glob("chunk_*.usdc"))
+    chunks[0].unlink()                                           # killed before writing
+    chunks[2].write_bytes(chunks[2].read_bytes()[:100])         # damaged
+    (out / "shot.usd").unlink()
+    assert main(["bake", str(head), str(anim), "-o", str(out / "shot.usd"), "--chunk", "2",
+                 "--json", "--quiet"]) == 0
+    summary = capsys.readouterr().out
+    assert '"chunks_reused": 2' in summary
+    assert _tree_bytes(ref) == _tree_bytes(out)
+
+
+def test_workers_and_determinism_give_identical_bytes(small_shot_inputs, tmp_path):
+    head, anim = small_shot_inputs
+    outs = []
+    for name, extra in (("w1", ()), ("w2", ("--workers", "2")), ("again", ())):
+        folder = tmp_path / name
+        folder.mkdir()
+        _bake(head, anim, folder / "shot.usd", "--chunk", "2", *extra)
+        outs.append(_tree_bytes(folder))
+    assert outs[0] == outs[1] == outs[2]
+
+
+def test_dask_local_cluster_gives_identical_bytes(small_shot_inputs, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    head, anim = small_shot_inputs
+    (tmp_path / "local").mkdir()
+    (tmp_path / "dask").mkdir()
+    _bake(head, anim, tmp_path / "local" / "shot.usd", "--chunk", "3")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        _bake(head, anim, tmp_path / "dask" / "shot.usd", "--chunk", "3", "--scheduler",
+              cluster.scheduler_address)
+    assert _tree_bytes(tmp_path / "local") == _tree_bytes(tmp_path / "dask")
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (("--frames", "5:2"), "A <= B"),
+    (("--frames", "x"), "--frames"),
+    (("--chunk", "0"), "--chunk"),
+    (("--samples", "0"), "--samples"),
+    (("--scheduler", "tcp://127.0.0.1:1"), "scheduler"),
+])
+def test_bad_bake_arguments(small_shot_inputs, tmp_path, capsys, extra, needle):
+    head, anim = small_shot_inputs
+    assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "x.usd"), *extra]) == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "x.usd").exists()
+
+
+def test_refuses_to_overwrite_an_input(small_shot_inputs, capsys):
+    head, anim = small_shot_inputs
+    before = head.read_bytes()
+    assert main(["bake", str(head), str(anim), "-o", str(head)]) == 2
+    assert "overwrite" in capsys.readouterr().err
+    assert head.read_bytes() == before
+
+
+def test_frames_option_and_no_temp_files_left(small_shot_inputs, tmp_path):
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "s.usd", "--frames", "2:4", "--chunk", "2")
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(tmp_path / "s.usd"))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (2.0, 4.0)
+    leftovers = [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
+    assert not leftovers
+    assert os.listdir(tmp_path / "s.chunks")
+
+
+def test_preview_of_a_shot(small_shot_inputs, tmp_path):
+    from lw_usd.render import read_image
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "s.usd", "--chunk", "3")
+    assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"),
+                 "--frames", "0:6:2", "--size", "64x64"]) == 0
+    img = read_image(tmp_path / "p.png")
+    assert img.shape[0] >= 128 and img.std() > 0.01
+    assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "f.###.png"),
+                 "--frames", "1,3", "--size", "32x32"]) == 0
+    assert (tmp_path / "f.001.png").is_file() and (tmp_path / "f.003.png").is_file()
