@@ -156,25 +156,29 @@ def _frame_range(args) -> tuple[int, int]:
     return (rng[0], rng[1]) if rng else (0, 0)
 
 
-def _executor(args, n_jobs: int):
-    """A function ``run(fn, jobs) -> iterator of results in completion order``."""
+def _dask_client(address: str):
+    """A connected Dask client, or a clear UsageError (checked before any work starts)."""
     from lw_usd.errors import UsageError
 
-    if args.scheduler:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError:
-            raise UsageError("--scheduler needs Dask: pip install 'langwidere[dask]'") from None
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs Dask: pip install 'langwidere[dask]'") from None
+    try:
+        return Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"--scheduler: cannot reach {address!r}: {exc}") from None
+
+
+def _executor(args, n_jobs: int, client=None):
+    """A function ``run(fn, jobs) -> iterator of results in completion order``."""
+    if client is not None:
+        from dask.distributed import as_completed
 
         def run(fn, jobs):
-            try:
-                client = Client(args.scheduler, timeout="20s")
-            except OSError as exc:
-                raise UsageError(f"--scheduler: cannot reach {args.scheduler!r}: {exc}") from None
-            with client:
-                futures = [client.submit(fn, *j, pure=False) for j in jobs]
-                for fut in as_completed(futures):
-                    yield fut.result()
+            futures = [client.submit(fn, *j, pure=False) for j in jobs]
+            for fut in as_completed(futures):
+                yield fut.result()
         return run
     if args.workers > 1 and n_jobs > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -197,9 +201,7 @@ def _executor(args, n_jobs: int):
 
 def run_bake(args) -> dict:
     """Bake according to parsed arguments; returns the summary."""
-    import lw_usd
     from lw_usd.errors import UsageError
-    from lw_usd.usd.shot_io import read_chunk_key, write_shot
 
     t0 = time.perf_counter()
     for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
@@ -220,6 +222,19 @@ def run_bake(args) -> dict:
     from lw_usd.usd import read_head
 
     read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
+    client = _dask_client(args.scheduler) if args.scheduler else None
+    try:
+        return _bake(args, out, inputs, first, last, fps, client, t0)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float
+          ) -> dict:
+    import lw_usd
+    from lw_usd.usd.shot_io import read_chunk_key, write_shot
+
     chunks = plan_chunks(first, last, args.chunk)
     extra = "|".join(map(str, (lw_usd.__version__, first, last, fps, args.form, args.samples,
                                args.chunk, len(args.anims))))
@@ -244,7 +259,7 @@ def run_bake(args) -> dict:
                 progress.update(b - a + 1)
             else:
                 todo.append((spec, a, b))
-        run = _executor(args, len(todo))
+        run = _executor(args, len(todo), client)
         for path in run(bake_chunk, todo):
             name = Path(path).stem.split("_")
             progress.update(int(name[2]) - int(name[1]) + 1)

@@ -113,14 +113,17 @@ class HeadEvaluator:
         return out
 
     def cage_topology(self) -> dict[str, np.ndarray]:
-        """Topology of the finest net as a Catmull–Clark cage, with its node parameters."""
+        """Topology of the finest net as a Catmull–Clark cage, with its node parameters and
+        its neutral points."""
         hs = self.head.surface
         counts, idx = cage_topology(hs)
         nu, nv = hs.grid_shape(hs.levels - 1)
         h = 2.0 ** -(hs.levels - 1)
         i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
         st = np.stack([i.ravel() * h / hs.patch_dims[0], j.ravel() * h / hs.patch_dims[1]], 1)
-        return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st}
+        neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
+        return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st,
+                "points": neutral.reshape(-1, 3)}
 
 
 def make_head_evaluator(head: Head, *, form: str = "mesh",

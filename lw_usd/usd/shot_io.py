@@ -183,7 +183,8 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     chunks : chunk files in frame order, stitched with value clips (when ``inline`` is None)
     inline : the time samples, authored in the root layer itself (single-chunk bakes)
     topology : optional default-value overrides of the skin for the cage form
-        (``faceVertexCounts``, ``faceVertexIndices``, ``st``); normals are then blocked
+        (``faceVertexCounts``, ``faceVertexIndices``, ``st``, neutral ``points``); normals
+        are then blocked
     xform_prims : children of the head whose ``xformOp:transform`` is baked (their
         ``xformOpOrder`` is uniform, so it is authored here: clips carry only time samples)
     """
@@ -234,6 +235,13 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
                                              Sdf.ValueTypeNames.Normal3fArray))
         nrm.default = Sdf.ValueBlock()
+        pts = np.asarray(topology["points"], dtype=np.float32)
+        layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.points,
+                                       Sdf.ValueTypeNames.Point3fArray)).default = \
+            Vt.Vec3fArray.FromNumpy(pts)
+        layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.extent,
+                                       Sdf.ValueTypeNames.Float3Array)).default = \
+            Vt.Vec3fArray.FromNumpy(np.stack([pts.min(0), pts.max(0)]))
     for name in sorted(xform_prims):
         spec = _over(layer, head.AppendChild(name))
         order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)
@@ -248,25 +256,25 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         return target
     if not chunks:
         raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
-    stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)
-    prim = stage.OverridePrim(head)
-    clips = Usd.ClipsAPI(prim)
     chunk_rel = [rel(c) for c in chunks]
-    clips.SetClipAssetPaths(Sdf.AssetPathArray(chunk_rel))
-    clips.SetClipPrimPath(head_prim)
     starts = []
     for c in chunks:
         info = dict(Sdf.Layer.OpenAsAnonymous(os.fspath(c)).customLayerData).get(CHUNK_KEY)
         starts.append(float(info["start"]))
-    clips.SetClipActive(Vt.Vec2dArray([Gf.Vec2d(s, i) for i, s in enumerate(starts)]))
-    clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(float(frames[0]), float(frames[0])),
-                                      Gf.Vec2d(float(frames[-1]), float(frames[-1]))]))
     manifest_path = Path(os.fspath(chunks[0])).absolute().with_name("manifest.usda")
     clip_layers = [Sdf.Layer.OpenAsAnonymous(os.fspath(c)) for c in chunks[:1]]
     manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, Sdf.Path(head_prim))
     _save_layer(manifest, manifest_path)
-    clips.SetClipManifestAssetPath(Sdf.AssetPath(rel(manifest_path)))
-    clips.SetInterpolateMissingClipValues(False)
+    # the clips dictionary of Usd.ClipsAPI, authored on the prim spec (no stage needed)
+    _over(layer, head).SetInfo("clips", {"default": {
+        "assetPaths": Sdf.AssetPathArray(chunk_rel),
+        "primPath": head_prim,
+        "active": Vt.Vec2dArray([Gf.Vec2d(st, i) for i, st in enumerate(starts)]),
+        "times": Vt.Vec2dArray([Gf.Vec2d(float(frames[0]), float(frames[0])),
+                                Gf.Vec2d(float(frames[-1]), float(frames[-1]))]),
+        "manifestAssetPath": Sdf.AssetPath(rel(manifest_path)),
+        "interpolateMissingClipValues": False,
+    }})
     _save_layer(layer, target)
     return target
 
