@@ -1,10 +1,10 @@
 """Benchmark: push-down + evaluation of ~100k points and normals per frame, against scipy.
 
 A 5-level 18x4 torus with ~2500 offsets over levels 1-4. Each frame moves the level-0 net (so
-nothing is reused between frames), pushes the offsets down to the finest net and evaluates ~100k
-tessellated points and unit normals (float32, preallocated outputs). In the same run,
-``scipy.interpolate.NdBSpline`` evaluates the same points (points only) from the pushed-down
-net. Last line: one JSON object.
+nothing is reused between frames), pushes the offsets down to the finest net (float32) and
+evaluates ~100k tessellated points and unit normals (float32, preallocated outputs). In the
+same run, ``scipy.interpolate.NdBSpline`` evaluates the same points (points only) from the
+pushed-down net. Last line: one JSON object.
 
     python bench/hbspline.py [--json-out bench/results/hbspline.json]
 """
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     def ours():
         bp = frames[state["f"] % len(frames)]
         state["f"] += 1
-        net = push_down(ops, bp)[-1]
+        net = push_down(ops, bp, dtype=np.float32)[-1]
         tess.evaluate(net, dtype=np.float32, out=out)
 
     net = push_down(ops, frames[0])[-1]
@@ -63,15 +63,21 @@ def main(argv=None) -> int:
         return periodic_ndbspline(net, h)(xi)
 
     ref = scipy_eval()
-    tess.evaluate(net, dtype=np.float32, out=out)
+    state["f"] = 0
+    ours()                      # the per-frame path (float32 push-down) on frame 0
     err = float(np.abs(ref - out[0]).max())
     ms = best_of(ours, repeats=7, number=20) * 1e3
-    ms_nd = best_of(scipy_eval, repeats=3, number=2) * 1e3
+    ms_nd = best_of(scipy_eval, repeats=7, number=2) * 1e3
+    # the two halves of a frame on their own (diagnostics; the frame is timed as a whole)
+    net32 = push_down(ops, frames[0], dtype=np.float32)[-1]
+    ms_push = best_of(lambda: push_down(ops, frames[1], dtype=np.float32), 7, 20) * 1e3
+    ms_eval = best_of(lambda: tess.evaluate(net32, dtype=np.float32, out=out), 7, 20) * 1e3
     print(f"offsets {hs.offset_total} ({', '.join(str(hs.offset_count(k)) for k in range(5))}), "
           f"points {n}, max |ours - NdBSpline| = {err:.2e} cm", file=sys.stderr)
     emit({"ms_per_frame": round(ms, 3), "ndbspline_ms_per_frame": round(ms_nd, 2),
           "speedup": round(ms_nd / ms, 1), "points": n, "offsets": hs.offset_total,
-          "max_abs_diff_cm": err}, args.json_out)
+          "max_abs_diff_cm": err, "push_down_ms": round(ms_push, 3),
+          "evaluate_ms": round(ms_eval, 3)}, args.json_out)
     return 0
 
 

@@ -9,6 +9,8 @@ level-k net (midpoint refinement, so a zero offset reproduces the coarser surfac
 
 from __future__ import annotations
 
+import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,6 +20,11 @@ import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis, make_basis
+
+try:  # scipy's kernel for csr @ dense that accumulates into a given output
+    from scipy.sparse._sparsetools import csr_matvecs as _matvecs
+except ImportError:  # pragma: no cover - scipy without the private kernel
+    _matvecs = None
 
 __all__ = [
     "HierarchicalSurface",
@@ -35,6 +42,7 @@ __all__ = [
 ]
 
 _EPS = 1e-12
+_MAX_WORKSPACES = 4           # per LevelOperators: (thread, dtype) pairs with scratch arrays
 
 
 def level_bases(patch_dims: tuple[int, int], periodic: tuple[bool, bool],
@@ -248,6 +256,7 @@ class LevelOperators:
     offsets: tuple[np.ndarray, ...] = field(repr=False)
     frame_du: tuple[sp.csr_matrix | None, ...] = field(repr=False)
     frame_dv: tuple[sp.csr_matrix | None, ...] = field(repr=False)
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def levels(self) -> int:
@@ -302,7 +311,8 @@ def make_operators(hs: HierarchicalSurface, *, all_active: bool = False) -> Leve
 def push_down(ops: LevelOperators, base_points: np.ndarray | None = None,
               hook: Callable[[int, np.ndarray], np.ndarray] | None = None,
               *, stop: int | None = None, grid: bool = True,
-              offsets: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
+              offsets: Sequence[np.ndarray] | None = None,
+              dtype: type | np.dtype = np.float64) -> list[np.ndarray]:
     """Evaluate every level's net, coarse to fine.
 
     Parameters
@@ -321,33 +331,290 @@ def push_down(ops: LevelOperators, base_points: np.ndarray | None = None,
     offsets : list of arrays, optional
         Replacement offsets per level, each ``(len(ops.active[k]), 3)`` (or a full grid when
         the operators were made with ``all_active``); default: the surface's own.
+    dtype : {float64, float32}
+        Arithmetic and result type. float64 (default) is exact to rounding; float32 halves the
+        memory traffic of a per-frame push-down whose nets are only tessellated (about 1e-6
+        relative error).
 
     Returns
     -------
-    list of ndarray, one net per level 0..stop.
+    list of ndarray, one net per level 0..stop (fresh arrays; level 0 may be a view of
+    ``base_points``).
+
+    Notes
+    -----
+    A single frame of a periodic surface refines with two batched products on block windows
+    (no sparse matrices), takes the frame derivatives from a 3x3 stencil of the refined net at
+    the offset nodes only, and adds ``o1 t_u + o2 t_v + o3 n`` as a combination of ``S_u``,
+    ``S_v`` and ``S_u x S_v`` (see :func:`_offset_vectors`); scratch arrays are reused between
+    calls (per thread). Batches and clamped directions use the sparse operators of ``ops``.
     """
     hs = ops.surface
     stop = hs.levels - 1 if stop is None else stop
-    bp = hs.base_points if base_points is None else np.asarray(base_points, dtype=np.float64)
+    dt = np.dtype(dtype)
+    if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
+        raise SurfaceError(f"dtype must be float64 or float32, got {dt}")
+    bp = hs.base_points if base_points is None else np.asarray(base_points)
+    bp = np.asarray(bp, dtype=dt)
     lead = bp.shape[:-3]
+    nf = math.prod(lead)
     net = bp.reshape(*lead, -1, 3)
     nets = []
+    x = None                                   # the current net as (n_k, nf * 3)
+    plans = _plans(ops, dt) if stop > 0 else []
     for k in range(stop + 1):
         if k > 0:
-            prev = net
-            net = apply_sparse(ops.refine[k - 1], prev)
-            act = ops.active[k]
-            if len(act):
-                fr = frames_from_derivatives(apply_sparse(ops.frame_du[k], prev),
-                                             apply_sparse(ops.frame_dv[k], prev))
-                o = ops.offsets[k] if offsets is None else np.asarray(offsets[k]).reshape(-1, 3)
-                net[..., act, :] += np.einsum("...ab,...b->...a", fr, o)
+            x = _refine_level(ops, plans[k], x, nf, dt, offsets)
+            net = x.reshape(-1, 3) if nf == 1 and not lead else \
+                np.ascontiguousarray(x.reshape(-1, nf, 3).transpose(1, 0, 2)).reshape(
+                    *lead, -1, 3)
         if hook is not None:
             net = hook(k, net)
+            x = None
         nets.append(net)
+        if k < stop and x is None:
+            x = _point_major(net, lead, nf, dt)
     if grid:
-        return [n.reshape(*lead, *hs.grid_shape(k), 3) for k, n in enumerate(nets)]
+        shapes = ops._cache.get(("grids",))
+        if shapes is None:
+            shapes = ops._cache[("grids",)] = [hs.grid_shape(k) for k in range(hs.levels)]
+        return [n.reshape(*lead, *shapes[k], 3) for k, n in enumerate(nets)]
     return nets
+
+
+def _point_major(net: np.ndarray, lead: tuple, nf: int, dt: np.dtype) -> np.ndarray:
+    """A net ``(..., n, 3)`` as a C-contiguous ``(n, nf * 3)`` array (frames side by side)."""
+    net = np.asarray(net)
+    if not lead:
+        return np.ascontiguousarray(net.reshape(-1, 3), dtype=dt)
+    flat = net.reshape(nf, -1, 3)
+    return np.ascontiguousarray(flat.transpose(1, 0, 2), dtype=dt).reshape(flat.shape[1], -1)
+
+
+def _spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries)."""
+    if _matvecs is None:  # pragma: no cover
+        out[...] = m @ x
+        return out
+    out.fill(0)
+    _matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
+             out.ravel())
+    return out
+
+
+def _periodic_blocks(r: np.ndarray) -> tuple[int, int, np.ndarray] | None:
+    """Block form ``(b, pad, w (2b, b + 2 pad))`` of a periodic refinement matrix ``r (2n, n)``.
+
+    Fine rows ``2bp .. 2bp+2b-1`` depend only on coarse CVs ``bp-pad .. bp+b-1+pad``
+    (cyclically, ``pad = 1``) with the same weights ``w`` for every block ``p``; a short axis
+    is one dense block (``b = n``, ``pad = 0``). ``None`` if ``r`` is not like that.
+    """
+    n = r.shape[1]
+    if r.shape[0] != 2 * n:
+        return None
+    b = max(d for d in range(1, min(n, 12) + 1) if n % d == 0)
+    if b + 2 > n or b < 4:
+        return (n, 0, r.copy())
+    cols = (np.arange(n // b)[:, None] * b - 1 + np.arange(b + 2)) % n
+    rows = np.arange(2 * n).reshape(n // b, 2 * b)
+    w = r[rows[0][:, None], cols[0]]
+    back = np.zeros_like(r)
+    back[rows[:, :, None], cols[:, None, :]] = w
+    return (b, 1, w) if np.array_equal(back, r) else None
+
+
+def _plans(ops: LevelOperators, dt: np.dtype) -> list:
+    """Cached per-level operators of :func:`_refine_level` (index k, for k >= 1)."""
+    key = ("plans", dt.str)
+    plans = ops._cache.get(key)
+    if plans is None:
+        plans = [None] + [_level_plan(ops, k, dt) for k in range(1, ops.levels)]
+        ops._cache[key] = plans
+    return plans
+
+
+def _level_plan(ops: LevelOperators, k: int, dt: np.dtype) -> dict:
+    hs = ops.surface
+    act = ops.active[k]
+    (bu, bv), (fu, fv) = hs.bases[k - 1], hs.bases[k]
+    plan = {"k": k, "refine": ops.refine[k - 1].astype(dt), "act": act,
+            "coarse": (bu.n_cv, bv.n_cv),
+            "act3": (act[:, None] * 3 + np.arange(3)).ravel()}
+    blk_u = _periodic_blocks(bu.refinement_matrix().toarray()) if bu.periodic else None
+    blk_v = _periodic_blocks(bv.refinement_matrix().toarray()) if bv.periodic else None
+    if blk_u is not None and blk_v is not None:
+        # separable: v by a batched product on windows of the interleaved rows (the 3
+        # components ride along through kron(w_v^T, I_3)), then u on windows of rows
+        plan["u"] = (blk_u[0], blk_u[1], blk_u[2].astype(dt))
+        plan["v"] = (blk_v[0], blk_v[1], np.kron(blk_v[2].T, np.eye(3)).astype(dt))
+    if len(act):
+        d = sp.vstack([ops.node_du[k][act], ops.node_dv[k][act]], format="csr")
+        plan["deriv"] = d.astype(dt)
+        plan["offsets"] = np.ascontiguousarray(ops.offsets[k].T, dtype=dt)
+        st = _node_stencil(fu, fv, act)
+        plan["stencil"] = None if st is None else (st[0], st[1].astype(dt))
+    return plan
+
+
+def _node_stencil(bu: UniformBasis, bv: UniformBasis, act: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Node indices ``(s * m,)`` and weights ``(2, s)`` of the (S_u, S_v) stencil
+    of a periodic level at the nodes ``act`` (``None`` unless both directions are periodic)."""
+    if not (bu.periodic and bv.periodic):
+        return None
+    t = []
+    for b in (bu, bv):
+        d0 = b.design(b.nodes()[:1], 0).toarray()[0]
+        d1 = b.design(b.nodes()[:1], 1).toarray()[0]
+        off = (np.arange(b.n_cv) + b.n_cv // 2) % b.n_cv - b.n_cv // 2
+        keep = (d0 != 0) | (d1 != 0)
+        t.append((off[keep], d0[keep], d1[keep]))
+    (ou, u0, u1), (ov, v0, v1) = t
+    du = np.outer(u1, v0).ravel()
+    dv = np.outer(u0, v1).ravel()
+    keep = (du != 0) | (dv != 0)
+    di = np.repeat(ou, len(ov))[keep]
+    dj = np.tile(ov, len(ou))[keep]
+    i, j = act // bv.n_cv, act % bv.n_cv
+    node = ((i[None] + di[:, None]) % bu.n_cv) * bv.n_cv + (j[None] + dj[:, None]) % bv.n_cv
+    return node.ravel(), np.stack([du[keep], dv[keep]])
+
+
+def _strided(base: np.ndarray, offset: int, shape: tuple, strides: tuple) -> np.ndarray:
+    """A view of the C-contiguous ``base`` (offset and strides in elements; bounds-checked)."""
+    isz = base.itemsize
+    return np.ndarray(shape, base.dtype, buffer=base, offset=offset * isz,
+                      strides=tuple(st * isz for st in strides))
+
+
+def _workspace(ops: LevelOperators, plan: dict, dt: np.dtype) -> dict:
+    """Per-thread scratch arrays (and window views on them) of one level, reused between calls
+    and never returned."""
+    key = ("ws", threading.get_ident(), plan["k"], dt.str)
+    ws = ops._cache.get(key)
+    if ws is None:
+        keys = [c for c in list(ops._cache) if c[0] == "ws"]
+        owners = list(dict.fromkeys((c[1], c[3]) for c in keys))
+        if (key[1], key[3]) not in owners and len(owners) >= _MAX_WORKSPACES:
+            for c in keys:                     # bounded: threads come and go
+                if (c[1], c[3]) == owners[0]:
+                    ops._cache.pop(c, None)
+        m = len(plan["act"])
+        st = plan.get("stencil")
+        ws = {name: np.empty(shape, dt) for name, shape in (
+            ("g", (3, 5, m)), ("r", (3, m)), ("coef", (3, m)), ("world", (3, m)),
+            ("nb", (len(st[0]) if st is not None else 0, 3)))}
+        if "u" in plan:
+            nu, nv = plan["coarse"]
+            bu, pu, _ = plan["u"]
+            bv, pv, kv = plan["v"]
+            cols = (nv + 2 * pv) * 3
+            row = 2 * nv * 3
+            xv = ws["xv"] = np.empty((nu, cols), dt)
+            yu = ws["yu"] = np.empty((nu + 2 * pu, row), dt)
+            ws["winv"] = _strided(xv, 0, (nv // bv, nu, kv.shape[0]), (bv * 3, cols, 1))
+            ws["dstv"] = _strided(yu, pu * row, (nv // bv, nu, 2 * bv * 3), (2 * bv * 3, row, 1))
+            ws["winu"] = _strided(yu, 0, (nu // bu, bu + 2 * pu, row), (bu * row, row, 1))
+        ops._cache[key] = ws
+    return ws
+
+
+def _refine_level(ops: LevelOperators, plan: dict, x: np.ndarray, nf: int, dt: np.dtype,
+                  offsets: Sequence[np.ndarray] | None) -> np.ndarray:
+    """Level-k net ``(n_k, nf * 3)``: refined level k-1 plus the offsets in their frames."""
+    k = plan["k"]
+    act = plan["act"]
+    m = len(act)
+    ws = _workspace(ops, plan, dt)
+    y = np.empty((plan["refine"].shape[0], x.shape[1]), dt)
+    if nf == 1 and "u" in plan:
+        _refine_periodic(x, plan, ws, y)
+    else:
+        _spmm(plan["refine"], x, y)
+    if not m:
+        return y
+    st = plan["stencil"] if nf == 1 else None
+    if st is not None:
+        nb = ws["nb"]
+        np.take(y, st[0], axis=0, out=nb)
+        sd = np.matmul(st[1], nb.reshape(len(st[1][0]), -1))
+    else:
+        sd = _spmm(plan["deriv"], y, np.empty((2 * m, x.shape[1]), dt))
+    if offsets is None:
+        o = plan["offsets"]
+    else:
+        o = np.asarray(offsets[k], dtype=dt).reshape(-1, 3).T
+    if nf > 1:
+        o = np.repeat(o, nf, axis=1)
+    world = _offset_vectors(sd.reshape(2, m * nf, 3), o, ws if nf == 1 else None)
+    if nf == 1:
+        y.reshape(-1)[plan["act3"]] += world.T.ravel()
+    else:
+        y3 = y.reshape(-1, nf, 3)
+        y3[act] += world.T.reshape(m, nf, 3)
+    return y
+
+
+def _refine_periodic(x: np.ndarray, plan: dict, ws: dict, y: np.ndarray) -> None:
+    """Midpoint refinement of a periodic net ``x (nu * nv, 3)`` into ``y (4 nu nv, 3)``.
+
+    Two batched products on block windows of padded copies: along v (rows of interleaved
+    CVs), then along u; only the few weights of each block are multiplied.
+    """
+    nu, nv = plan["coarse"]
+    bu, pu, wu = plan["u"]
+    _, pv, kv = plan["v"]
+    x2 = x.reshape(nu, nv * 3)
+    xv, yu = ws["xv"], ws["yu"]
+    if pv:
+        xv[:, 3:-3] = x2
+        xv[:, :3] = x2[:, -3:]
+        xv[:, -3:] = x2[:, :3]
+        np.matmul(ws["winv"], kv, out=ws["dstv"])
+    else:
+        np.matmul(x2, kv, out=yu[pu:nu + pu])
+    if pu:
+        yu[0] = yu[-2]
+        yu[-1] = yu[1]
+    np.matmul(wu, ws["winu"], out=y.reshape(nu // bu, 2 * bu, -1))
+
+
+def _offset_vectors(sd: np.ndarray, o: np.ndarray, ws: dict | None = None) -> np.ndarray:
+    """World vectors ``(3, p)`` (component-major) of offsets ``o (3, p)`` in the frames of
+    ``S_u, S_v = sd (2, p, 3)``.
+
+    With ``n = S_u x S_v``, ``t_u = S_u / |S_u|``, ``n' = n / |n|`` and
+    ``t_v = n' x t_u = (|S_u|^2 S_v - (S_u . S_v) S_u) / (|n| |S_u|)``, the vector
+    ``o1 t_u + o2 t_v + o3 n'`` is ``alpha S_u + beta S_v + gamma n`` with
+    ``alpha = (o1 - o2 (S_u . S_v) / |n|) / |S_u|``, ``beta = o2 |S_u| / |n|`` and
+    ``gamma = o3 / |n|`` (norms clamped below at 1e-12 as in
+    :func:`frames_from_derivatives`); no 3x3 frames are built.
+    """
+    p = sd.shape[1]
+    if ws is None:
+        ws = {name: np.empty(shape, sd.dtype) for name, shape in
+              (("g", (3, 5, p)), ("r", (3, p)), ("coef", (3, p)), ("world", (3, p)))}
+    g = ws["g"]                                # S_u, S_v, n component-major; rows 3, 4 wrap
+    g[:2, :3] = sd.transpose(0, 2, 1)
+    g[:2, 3:] = g[:2, :2]
+    u, v, n = g[0], g[1], g[2, :3]
+    r, coef = ws["r"], ws["coef"]              # r: |S_u|^2, S_u . S_v, |n|^2
+    np.multiply(u[2:5], v[1:4], out=coef)
+    np.multiply(u[1:4], v[2:5], out=n)
+    n -= coef
+    np.einsum("kcj,cj->kj", g[:2, :3], u[:3], out=r[:2])
+    np.einsum("cj,cj->j", n, n, out=r[2])
+    qn = r[0::2]
+    np.maximum(qn, _EPS * _EPS, out=qn)
+    np.sqrt(qn, out=qn)                        # |S_u|, |n|
+    su, d, nn = r
+    np.divide(o[1], nn, out=coef[2])
+    np.multiply(coef[2], su, out=coef[1])
+    np.multiply(coef[2], d, out=coef[0])
+    np.subtract(o[0], coef[0], out=coef[0])
+    coef[0] /= su
+    np.divide(o[2], nn, out=coef[2])
+    return np.einsum("kj,kcj->cj", coef, g[:, :3], out=ws["world"])
 
 
 def local_frames(ops: LevelOperators, k: int, net_k: np.ndarray) -> np.ndarray:

@@ -1,13 +1,17 @@
 """Tessellation of a hierarchical surface into a quad mesh, and the Catmull–Clark cage.
 
 The tessellation samples a regular parameter grid, so evaluation is separable: the net is
-contracted with the 1-D v basis (a small dense product), then with the sparse 1-D u basis, for
-points and both derivatives; normals are ``S_u x S_v`` normalized. The full sparse basis
-``(n_points, n_cv)`` is also available, so a re-evaluation is one sparse product per array.
+contracted with the 1-D v basis, then with the 1-D u basis, for points and both derivatives;
+normals are ``S_u x S_v`` normalized. Along a periodic direction the samples of each level-0
+patch (in a few groups) see only a short window of CVs, so each contraction is a batch of small
+dense products on windows of a padded copy of the net (no work on the zeros of the bases; a
+clamped direction is one dense product). The full sparse basis ``(n_points, n_cv)`` is also
+available, so a re-evaluation is one sparse product per array.
 """
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -18,13 +22,9 @@ from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis
 from lw_usd.hbspline.hierarchy import HierarchicalSurface
 
-try:  # scipy's kernel for csr @ dense that accumulates into a given output
-    from scipy.sparse._sparsetools import csr_matvecs as _matvecs
-except ImportError:  # pragma: no cover - scipy without the private kernel
-    _matvecs = None
-
 __all__ = ["Tessellation", "make_tessellation", "cage_topology", "grid_quads"]
 
+_MAX_WORKSPACES = 4           # per tessellation (one per thread and dtype in use)
 
 def grid_quads(nu: int, nv: int, periodic: tuple[bool, bool]) -> np.ndarray:
     """Quads ``(f, 4)`` int32 over a ``nu x nv`` vertex grid (row-major ``i*nv + j``).
@@ -70,7 +70,9 @@ class Tessellation:
     net_shape: tuple[int, int]
     _bu: tuple[sp.csr_matrix, sp.csr_matrix] = field(repr=False)
     _bv: tuple[np.ndarray, np.ndarray] = field(repr=False)
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _patches: tuple[int, int] = field(default=(1, 1), repr=False)
+    _periodic: tuple[bool, bool] = field(default=(False, False), repr=False)
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def n_points(self) -> int:
@@ -98,87 +100,96 @@ class Tessellation:
             return net.reshape(*net.shape[:-2], nu, nv, 3)
         raise SurfaceError(f"net must have shape (..., {nu}, {nv}, 3), got {net.shape}")
 
-    def _workspace(self, dtype) -> dict[str, np.ndarray]:
-        key = ("ws", np.dtype(dtype).str)
+    @cached_property
+    def _plan(self) -> tuple[_Axis, _Axis]:
+        """Banded block structure of the u and v bases (see :class:`_Axis`)."""
+        return (_make_axis(self._bu[0].toarray(), self._bu[1].toarray(), self._patches[0],
+                           self._periodic[0]),
+                _make_axis(self._bv[0], self._bv[1], self._patches[1], self._periodic[1]))
+
+    def _workspace(self, dtype) -> dict:
+        """Per-thread, per-dtype scratch arrays and weights (fresh memory is expensive, reused
+        memory is not)."""
+        key = ("ws", threading.get_ident(), np.dtype(dtype).str)
         ws = self._cache.get(key)
         if ws is None:
-            nv = self.net_shape[1]
-            nus, nvs = self.shape
-            ws = {name: np.empty((nus, nv * 3), dtype) for name in ("y0", "y1")}
-            ws.update({name: np.empty((3, nus, nv), dtype) for name in ("c0", "c1")})
-            ws.update({name: np.empty((3, nus, nvs), dtype) for name in ("p", "pu", "pv")})
-            ws.update({name: np.empty((nus, nvs), dtype) for name in ("nx", "ny", "nz", "s",
-                                                                        "tmp")})
+            ws = self._make_workspace(np.dtype(dtype))
+            old = [k for k in list(self._cache) if k[0] == "ws"]
+            for k in old[: max(0, len(old) - _MAX_WORKSPACES + 1)]:
+                self._cache.pop(k, None)       # bounded: threads come and go
             self._cache[key] = ws
+        return ws
+
+    def _make_workspace(self, dt: np.dtype) -> dict:
+        au, av = self._plan
+        nu, nv = self.net_shape
+        nus, nvs = self.shape
+        npu, npv = len(au.src), len(av.src)
+        comp = np.arange(3)[:, None, None]
+        gather = (au.src[None, :, None] * nv + av.src[None, None, :]) * 3 + comp
+        ws = {"gather": gather.ravel(), "x": np.empty((nu, nv, 3), dt),
+              "xp": np.empty((3, npu, npv), dt),
+              "z0": np.empty((3, npu, nvs), dt), "z1": np.empty((3, npu, nvs), dt),
+              "zi": np.empty((npu, nvs, 3), dt), "pi": np.empty((nus, nvs, 3), dt),
+              "pu": np.empty((3, nus, nvs), dt), "pv": np.empty((3, nus, nvs), dt),
+              "n": np.empty((3, nus, nvs), dt),
+              "s": np.empty((nus, nvs), dt), "t": np.empty((nus, nvs), dt)}
+        xp, z0, z1, zi = ws["xp"], ws["z0"], ws["z1"], ws["zi"]
+        # every product as (weights, read-only window view, output view), built once
+        ws["v0"] = _v_products(av, xp, z0, 0, dt)
+        ws["v1"] = _v_products(av, xp, z1, 1, dt)
+        cm = (3, npu * nvs, nvs, nvs)                  # component-major slabs
+        ws["p"] = _u_products(au, zi, (1, 0, 3 * nvs, 3 * nvs), None, (0, 3 * nvs), 0, dt)
+        ws["su"] = _u_products(au, z0, cm, ws["pu"], (nus * nvs, nvs), 1, dt)
+        ws["sv"] = _u_products(au, z1, cm, ws["pv"], (nus * nvs, nvs), 0, dt)
         return ws
 
     def _evaluate_one(self, net: np.ndarray, normals: bool, dtype, out_p: np.ndarray,
                       out_n: np.ndarray | None) -> None:
         """Write points (and normals) ``(n, 3)`` of one net ``(nu, nv, 3)`` into the outputs.
 
-        Separable: the sparse u basis contracts the interleaved net ``(nu, nv*3)``, the dense v
-        basis then contracts the component-major result, so every array the normals touch is
-        contiguous. Every intermediate lives in a per-dtype workspace: fresh memory is
-        expensive (page faults), reused memory is not.
+        Separable and banded: the net is gathered into a padded component-major copy; along v
+        and then along u, each group of samples of a level-0 patch is a small dense product
+        with the window of CVs it touches (batched over the patches), so almost no work is
+        spent on the zeros of the bases. Points go straight into the interleaved output;
+        ``S_u`` and ``S_v`` are component-major so the normals are contiguous elementwise
+        passes. Every intermediate lives in a workspace.
         """
         ws = self._workspace(dtype)
-        nu, nv = self.net_shape
         nus, nvs = self.shape
-        x = np.ascontiguousarray(net.reshape(nu, nv * 3), dtype=dtype)
-        bv0, bv1 = self._bv_t(dtype)
-        bu0, bu1 = self._bu_t(dtype)
-        y0, c0, p = ws["y0"], ws["c0"], ws["p"]
-        _csr_times_dense(bu0, x, y0)
-        c0[...] = y0.reshape(nus, nv, 3).transpose(2, 0, 1)
-        np.matmul(c0, bv0, out=p)
-        out_p.reshape(nus, nvs, 3)[...] = p.transpose(1, 2, 0)
+        x = np.asarray(net)
+        if x.dtype != ws["x"].dtype or not x.flags.c_contiguous:
+            ws["x"][...] = x.reshape(ws["x"].shape)
+            x = ws["x"]
+        xp, z0, zi = ws["xp"], ws["z0"], ws["zi"]
+        np.take(x.reshape(-1), ws["gather"], out=xp.reshape(-1), mode="wrap")
+        _run(ws["v0"])
+        for c in range(3):
+            zi[..., c] = z0[c]
+        direct = out_p.dtype == np.dtype(dtype) and out_p.flags.c_contiguous
+        target = out_p if direct else ws["pi"]
+        au = self._plan[0]
+        for (w, win, _), (r0, r1, *_) in zip(ws["p"], au.groups):
+            np.matmul(w, win, out=_u_output(au, target, (0, 3 * nvs), 1, 3 * nvs, r0, r1))
+        if not direct:
+            out_p.reshape(nus, nvs, 3)[...] = target
         if not normals:
             return
-        y1, c1, pu, pv = ws["y1"], ws["c1"], ws["pu"], ws["pv"]
-        _csr_times_dense(bu1, x, y1)
-        c1[...] = y1.reshape(nus, nv, 3).transpose(2, 0, 1)
-        np.matmul(c1, bv0, out=pu)
-        np.matmul(c0, bv1, out=pv)
-        pu0, pu1, pu2 = pu
-        pv0, pv1, pv2 = pv
-        nx, ny, nz, s, tmp = ws["nx"], ws["ny"], ws["nz"], ws["s"], ws["tmp"]
-        np.multiply(pu1, pv2, out=nx)
-        np.multiply(pu2, pv1, out=tmp)
-        nx -= tmp
-        np.multiply(pu2, pv0, out=ny)
-        np.multiply(pu0, pv2, out=tmp)
-        ny -= tmp
-        np.multiply(pu0, pv1, out=nz)
-        np.multiply(pu1, pv0, out=tmp)
-        nz -= tmp
-        np.multiply(nx, nx, out=s)
-        np.multiply(ny, ny, out=tmp)
-        s += tmp
-        np.multiply(nz, nz, out=tmp)
-        s += tmp
+        _run(ws["v1"])
+        _run(ws["su"])
+        _run(ws["sv"])
+        pu, pv, n, s, t = ws["pu"], ws["pv"], ws["n"], ws["s"], ws["t"]
+        for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = pu_a pv_b - pu_b pv_a
+            np.multiply(pu[a], pv[b], out=n[c])
+            np.multiply(pu[b], pv[a], out=t)
+            np.subtract(n[c], t, out=n[c])
+        np.einsum("cij,cij->ij", n, n, out=s)
+        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
         np.sqrt(s, out=s)
-        np.maximum(s, 1e-20, out=s)
         np.divide(1.0, s, out=s)
-        nx *= s
-        ny *= s
-        nz *= s
         on = out_n.reshape(nus, nvs, 3)
-        on[..., 0] = nx
-        on[..., 1] = ny
-        on[..., 2] = nz
-
-    def _bv_t(self, dtype) -> tuple[np.ndarray, np.ndarray]:
-        key = ("bv", np.dtype(dtype).str)
-        if key not in self._cache:
-            self._cache[key] = (np.ascontiguousarray(self._bv[0].T, dtype=dtype),
-                                np.ascontiguousarray(self._bv[1].T, dtype=dtype))
-        return self._cache[key]
-
-    def _bu_t(self, dtype) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        key = ("bu", np.dtype(dtype).str)
-        if key not in self._cache:
-            self._cache[key] = (self._bu[0].astype(dtype), self._bu[1].astype(dtype))
-        return self._cache[key]
+        for c in range(3):
+            np.multiply(n[c], s, out=on[..., c])
 
     def points(self, net: np.ndarray, *, dtype=np.float64) -> np.ndarray:
         """Surface points ``(..., n, 3)`` of a net ``(..., nu, nv, 3)`` (or flat)."""
@@ -206,21 +217,136 @@ class Tessellation:
         n = self.n_points
         if out is None:
             out = tuple(np.empty((*lead, n, 3), dtype) for _ in range(2 if normals else 1))
-        ps = out[0].reshape(-1, n, 3)
-        ns = out[1].reshape(-1, n, 3) if normals else [None] * len(flat)
+        views = [o.reshape(-1, n, 3) for o in out[: 2 if normals else 1]]
+        # a batch of non-contiguous outputs may not flatten to a view: write through a copy
+        views = [v if np.shares_memory(v, o) else np.empty(v.shape, o.dtype)
+                 for v, o in zip(views, out)]
+        ns = views[1] if normals else [None] * len(flat)
         for f in range(flat.shape[0]):
-            self._evaluate_one(flat[f], normals, dtype, ps[f], ns[f])
+            self._evaluate_one(flat[f], normals, dtype, views[0][f], ns[f])
+        for v, o in zip(views, out):
+            if not np.shares_memory(v, o):
+                o[...] = v.reshape(o.shape)
         return tuple(out[: 2 if normals else 1])
 
 
-def _csr_times_dense(m: sp.csr_matrix, x: np.ndarray, y: np.ndarray) -> None:
-    """``y[...] = m @ x`` into a preallocated C-contiguous ``y`` (no temporary)."""
-    if _matvecs is None or not (x.flags.c_contiguous and y.flags.c_contiguous):
-        y[...] = m @ x
-        return
-    y[...] = 0
-    _matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
-             y.ravel())
+@dataclass(frozen=True)
+class _Axis:
+    """One direction of a tessellation as small dense products on windows of a padded CV axis.
+
+    Padded CV ``r`` is CV ``src[r]`` (periodic wrap). Sample block ``p`` is rows
+    ``p*s .. p*s+s-1``; its rows ``r0 .. r1-1`` (a *group*) depend only on the padded CVs
+    ``p*stride + c0 .. p*stride + c0 + w - 1``, with weights ``w0[p]``/``w1[p]``
+    ``(r1 - r0, w)`` (basis, derivative). A basis without that structure is one block and one
+    group spanning every CV.
+    """
+
+    src: np.ndarray
+    stride: int
+    blocks: int
+    s: int
+    groups: tuple[tuple[int, int, int, np.ndarray, np.ndarray], ...]   # (r0, r1, c0, w0, w1)
+
+
+def _make_axis(b0: np.ndarray, b1: np.ndarray, patches: int, periodic: bool) -> _Axis:
+    n_s, n_cv = b0.shape
+    best = None
+    if periodic and patches >= 1 and n_s % patches == 0 and n_cv % patches == 0:
+        s, m = n_s // patches, n_cv // patches
+        for g in range(1, min(6, s) + 1):
+            cut = np.linspace(0, s, g + 1).round().astype(int)
+            axis = _grouped_axis(b0, b1, patches, s, m, list(zip(cut[:-1], cut[1:])))
+            if axis is None:
+                break
+            cost = sum((r1 - r0) * w0.shape[2] for r0, r1, _, w0, _ in axis.groups) + 2 * s * g
+            if best is None or cost < best[0]:
+                best = (cost, axis)
+    if best is not None:
+        return best[1]
+    return _Axis(np.arange(n_cv), 0, 1, n_s, ((0, n_s, 0, b0[None], b1[None]),))
+
+
+def _grouped_axis(b0: np.ndarray, b1: np.ndarray, patches: int, s: int, m: int,
+                  cuts: list[tuple[int, int]]) -> _Axis | None:
+    """The grouped form of a periodic basis, or None if a window would wrap onto itself."""
+    n_s, n_cv = b0.shape
+    rows, cols = np.nonzero((b0 != 0) | (b1 != 0))
+    rel = (cols - (rows // s) * m + n_cv // 2) % n_cv - n_cv // 2
+    phase = rows % s
+    if not len(rel):
+        return None
+    lo = int(rel.min())
+    groups, hi = [], lo
+    rr = np.arange(n_s).reshape(patches, s)
+    back0, back1 = np.zeros_like(b0), np.zeros_like(b1)
+    for r0, r1 in cuts:
+        sel = (phase >= r0) & (phase < r1)
+        if not sel.any():
+            return None
+        glo, ghi = int(rel[sel].min()), int(rel[sel].max())
+        w = ghi - glo + 1
+        if w > n_cv:
+            return None
+        win = (np.arange(patches)[:, None] * m + glo + np.arange(w)) % n_cv
+        ri = rr[:, r0:r1, None]
+        w0, w1 = b0[ri, win[:, None, :]], b1[ri, win[:, None, :]]
+        back0[ri, win[:, None, :]] = w0
+        back1[ri, win[:, None, :]] = w1
+        groups.append((int(r0), int(r1), glo - lo, w0, w1))
+        hi = max(hi, ghi)
+    if not (np.array_equal(back0, b0) and np.array_equal(back1, b1)):
+        return None
+    src = (lo + np.arange((patches - 1) * m + hi - lo + 1)) % n_cv
+    return _Axis(src, m, patches, s, tuple(groups))
+
+
+def _strided(base: np.ndarray, offset: int, shape: tuple, strides: tuple) -> np.ndarray:
+    """A view of the C-contiguous ``base`` (offset and strides in elements; bounds-checked)."""
+    isz = base.itemsize
+    return np.ndarray(shape, base.dtype, buffer=base, offset=offset * isz,
+                      strides=tuple(st * isz for st in strides))
+
+
+def _v_products(av: _Axis, xp: np.ndarray, z: np.ndarray, deriv: int, dt: np.dtype) -> list:
+    """Products contracting the padded net ``xp (3, npu, npv)`` along v into
+    ``z (3, npu, nvs)``: per group, ``(blocks, rows, w) @ (blocks, w, r1 - r0)``."""
+    rows, npv = xp.shape[0] * xp.shape[1], xp.shape[2]
+    nvs = z.shape[2]
+    out = []
+    for r0, r1, c0, w0, w1 in av.groups:
+        wt = np.ascontiguousarray((w1 if deriv else w0).transpose(0, 2, 1), dtype=dt)
+        win = _strided(xp, c0, (av.blocks, rows, wt.shape[1]), (av.stride, npv, 1))
+        dst = _strided(z, r0, (av.blocks, rows, r1 - r0), (av.s, nvs, 1))
+        out.append((win, wt, dst))
+    return out
+
+
+def _u_products(au: _Axis, z: np.ndarray, zs: tuple[int, int, int, int], o: np.ndarray | None,
+                os_: tuple[int, int], deriv: int, dt: np.dtype) -> list:
+    """Products contracting along u. ``z`` holds ``k`` slabs of rows of ``cols`` contiguous
+    values, ``zs = (k, slab stride, row stride, cols)`` in elements; ``o`` the output slabs
+    (``os_ = (slab stride, row stride)``). Per group: ``(blocks, r1 - r0, w) @ (k, blocks, w,
+    cols)``. With ``o`` None the caller makes the output views (:func:`_u_output`)."""
+    k, zslab, zrow, cols = zs
+    out = []
+    for r0, r1, c0, w0, w1 in au.groups:
+        w = np.ascontiguousarray(w1 if deriv else w0, dtype=dt)
+        win = _strided(z, c0 * zrow, (k, au.blocks, w.shape[2], cols),
+                       (zslab, au.stride * zrow, zrow, 1))
+        dst = None if o is None else _u_output(au, o, os_, k, cols, r0, r1)
+        out.append((w, win, dst))
+    return out
+
+
+def _u_output(au: _Axis, o: np.ndarray, os_: tuple[int, int], k: int, cols: int, r0: int,
+              r1: int) -> np.ndarray:
+    oslab, orow = os_
+    return _strided(o, r0 * orow, (k, au.blocks, r1 - r0, cols), (oslab, au.s * orow, orow, 1))
+
+
+def _run(products: list) -> None:
+    for a, b, dst in products:
+        np.matmul(a, b, out=dst)
 
 
 def make_tessellation(hs: HierarchicalSurface, samples_per_patch: int = 32,
@@ -241,7 +367,8 @@ def make_tessellation(hs: HierarchicalSurface, samples_per_patch: int = 32,
     uv = np.stack([uu.ravel(), vv.ravel()], -1)
     quads = grid_quads(len(su), len(sv), hs.periodic)
     return Tessellation(uv, (len(su), len(sv)), np.full(len(quads), 4, np.int32),
-                        quads.ravel(), level, (bu.n_cv, bv.n_cv), bu_m, bv_m)
+                        quads.ravel(), level, (bu.n_cv, bv.n_cv), bu_m, bv_m,
+                        hs.patch_dims, hs.periodic)
 
 
 def cage_topology(hs: HierarchicalSurface, level: int | None = None

@@ -293,3 +293,137 @@ def test_core_imports_with_pxr_blocked():
         "assert 'pxr' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --------------------------------------------------------------------------- fast paths
+def _reference_push_down(ops, base_points, hook=None, offsets=None):
+    """The direct formulation: sparse refinement, 3x3 frames from the level-(k-1) surface."""
+    from lw_usd.hbspline import apply_sparse, frames_from_derivatives
+
+    bp = np.asarray(base_points, dtype=np.float64)
+    lead = bp.shape[:-3]
+    net = bp.reshape(*lead, -1, 3)
+    nets = []
+    for k in range(ops.levels):
+        if k > 0:
+            prev = net
+            net = apply_sparse(ops.refine[k - 1], prev)
+            act = ops.active[k]
+            if len(act):
+                fr = frames_from_derivatives(apply_sparse(ops.frame_du[k], prev),
+                                             apply_sparse(ops.frame_dv[k], prev))
+                o = ops.offsets[k] if offsets is None else np.asarray(offsets[k]).reshape(-1, 3)
+                net[..., act, :] += np.einsum("...ab,...b->...a", fr, o)
+        if hook is not None:
+            net = hook(k, net)
+        nets.append(net)
+    return nets
+
+
+def _hierarchy(periodic, levels=4, seed=3):
+    nu, nv = 7, 5
+    base = torus_base(nu, nv) + np.random.default_rng(seed).normal(scale=0.3, size=(nu, nv, 3))
+    hs = make_hierarchy(base, levels=levels, periodic=periodic)
+    counts = [min(25 * 2**k, int(np.prod(hs.grid_shape(k))) // 2) for k in range(1, levels)]
+    lv, ij, vals = random_offsets(hs, counts, seed=seed)
+    return make_hierarchy(base, levels=levels, periodic=periodic, offset_levels=lv,
+                          offset_indices=ij, offset_values=vals)
+
+
+@pytest.mark.parametrize("periodic", [(True, True), (False, False), (True, False), (False, True)])
+def test_push_down_matches_reference_formulation(periodic):
+    hs = _hierarchy(periodic)
+    ops = make_operators(hs)
+    fast = push_down(ops, grid=False)
+    ref = _reference_push_down(ops, hs.base_points)
+    for a, b in zip(fast, ref):
+        assert a.shape == b.shape and a.dtype == np.float64
+        assert np.abs(a - b).max() < 1e-12
+    bps = np.stack([hs.base_points, hs.base_points * 1.2 + 0.5])
+    fast_b = push_down(ops, bps, grid=False)
+    for a, b in zip(fast_b, _reference_push_down(ops, bps)):
+        assert a.shape == b.shape and np.abs(a - b).max() < 1e-12
+
+
+def test_push_down_of_the_benchmark_torus_matches_reference(torus_hs):
+    ops = make_operators(torus_hs)
+    bp = torus_hs.base_points + RNG.normal(scale=0.2, size=torus_hs.base_points.shape)
+    for a, b in zip(push_down(ops, bp, grid=False), _reference_push_down(ops, bp)):
+        assert np.abs(a - b).max() < 1e-12
+
+
+def test_push_down_hook_and_offset_override_match_reference(torus_hs):
+    ops = make_operators(torus_hs, all_active=True)
+    dense = [d.reshape(-1, 3) * 1.5 for d in torus_hs.dense_offsets()]
+    seen = []
+
+    def hook(k, net):
+        seen.append((k, net.shape))
+        out = net.copy()
+        out[..., 0, :] += 0.01 * (k + 1)
+        return out
+
+    fast = push_down(ops, hook=hook, offsets=dense, grid=False)
+    assert seen == [(k, (int(np.prod(torus_hs.grid_shape(k))), 3)) for k in range(5)]
+    ref = _reference_push_down(ops, torus_hs.base_points, hook=hook, offsets=dense)
+    for a, b in zip(fast, ref):
+        assert np.abs(a - b).max() < 1e-12
+
+
+def test_push_down_float32(torus_hs):
+    ops = make_operators(torus_hs)
+    n64 = push_down(ops)
+    n32 = push_down(ops, dtype=np.float32)
+    for a, b in zip(n64, n32):
+        assert b.dtype == np.float32 and a.shape == b.shape
+        assert np.abs(a - b).max() < 1e-4
+    with pytest.raises(SurfaceError, match="dtype"):
+        push_down(ops, dtype=np.int32)
+
+
+@pytest.mark.parametrize("periodic, samples, level", [
+    ((True, True), 5, 3), ((False, False), 4, 2), ((True, False), 6, 3), ((False, True), 3, 1)])
+def test_tessellation_fast_path_matches_sparse_basis(periodic, samples, level):
+    hs = _hierarchy(periodic)
+    net = push_down(make_operators(hs))[level]
+    tess = make_tessellation(hs, samples, level=level)
+    flat = net.reshape(-1, 3)
+    p, n = tess.points_and_normals(net)
+    assert np.abs(tess.basis @ flat - p).max() < 1e-10
+    su, sv = tess.basis_du @ flat, tess.basis_dv @ flat
+    ref = np.cross(su, sv)
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    assert np.abs(ref - n).max() < 1e-9
+    # float32 into preallocated outputs, one of them not contiguous; a batch of two nets
+    out = (np.empty((tess.n_points, 3), np.float32),
+           np.empty((tess.n_points, 4), np.float32)[:, :3])
+    tess.evaluate(net.astype(np.float32), dtype=np.float32, out=out)
+    assert np.abs(out[0] - p).max() < 1e-4 and np.abs(out[1] - n).max() < 1e-4
+    pb, nb = tess.points_and_normals(np.stack([net, net * 2.0]))
+    assert np.abs(pb[0] - p).max() < 1e-12 and np.abs(pb[1] - 2 * p).max() < 1e-10
+    assert np.abs(nb[1] - n).max() < 1e-9
+
+
+def test_tessellation_is_the_same_from_several_threads(torus_hs):
+    from concurrent.futures import ThreadPoolExecutor
+
+    net = push_down(make_operators(torus_hs))[-1]
+    tess = make_tessellation(torus_hs, 7)
+    want = tess.points_and_normals(net)
+    with ThreadPoolExecutor(2) as pool:
+        got = list(pool.map(lambda s: tess.points_and_normals(net * s), [1.0, 1.0, 1.0, 1.0]))
+    for p, n in got:
+        assert np.array_equal(p, want[0]) and np.array_equal(n, want[1])
+
+
+def test_tessellation_writes_through_non_contiguous_batched_outputs(torus_hs):
+    net = push_down(make_operators(torus_hs))[-1]
+    tess = make_tessellation(torus_hs, 4)
+    nets = np.stack([np.stack([net, net + 1.0]), np.stack([net * 0.5, net - 2.0])])
+    n = tess.n_points
+    out = tuple(np.empty((2, n, 2, 3)).transpose(0, 2, 1, 3) for _ in range(2))
+    tess.evaluate(nets, out=out)
+    for i in range(2):
+        for j in range(2):
+            p, nn = tess.points_and_normals(nets[i, j])
+            assert np.array_equal(out[0][i, j], p) and np.array_equal(out[1][i, j], nn)
