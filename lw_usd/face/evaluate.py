@@ -93,7 +93,7 @@ class HeadEvaluator:
             pts = np.empty((f, n, 3), np.float32)
             nrm = np.empty((f, n, 3), np.float32)
             self.tessellation.evaluate(nets, dtype=np.float32, out=(pts, nrm))
-        ext = np.stack([pts.min(axis=1), pts.max(axis=1)], axis=1)
+        ext = _extents(pts)
         return FrameBlock(pts, nrm, ext, self.part_transforms(jaw, neck, gaze))
 
     def part_transforms(self, jaw: np.ndarray, neck: np.ndarray, gaze: np.ndarray) -> dict:
@@ -124,6 +124,18 @@ class HeadEvaluator:
         neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
         return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st,
                 "points": neutral.reshape(-1, 3)}
+
+
+def _extents(pts: np.ndarray) -> np.ndarray:
+    """(F, 2, 3) per-frame bounds of (F, n, 3) points (one strided pass per component: far
+    faster in numpy than a reduction over the middle axis)."""
+    f = pts.shape[0]
+    ext = np.empty((f, 2, 3), pts.dtype)
+    for c in range(3):
+        comp = pts[:, :, c]
+        np.min(comp, axis=1, out=ext[:, 0, c])
+        np.max(comp, axis=1, out=ext[:, 1, c])
+    return ext
 
 
 def make_head_evaluator(head: Head, *, form: str = "mesh",

@@ -1,0 +1,133 @@
+"""Benchmark: baking the default head, against the I/O floor of pxr alone.
+
+In one run:
+- bake 240 frames of the default head at its default density (``lw bake`` internals, one
+  worker) and, in the same process, time pxr alone authoring and saving the same arrays as time
+  samples (the I/O floor) -> ``ratio``;
+- bake 2400 frames -> ``frames_2400_s`` against ``frames_240_s`` (linear scaling);
+- bake the 2400 frames with 2 workers -> ``workers2_speedup``;
+- with ``--memory``, the peak RSS of ``lw bake`` subprocesses for 1,000 and 10,000 frames
+  (``--memory-samples`` vertices per patch, default 8).
+Last line: one JSON object.
+
+    python bench/bake.py [--json-out bench/results/bake.json] [--memory]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit  # noqa: E402
+
+
+def _inputs(folder: Path, seconds: float, samples: int | None = None):
+    from dataclasses import replace
+
+    from lw_usd.anim import make_performance, make_resolver
+    from lw_usd.face.build import build_head
+    from lw_usd.face.facs import au_table, emotion_table
+    from lw_usd.usd import write_animation, write_head
+
+    head = build_head("default")
+    if samples is not None:
+        head = replace(head, samples_per_patch=samples)
+    write_head(head, folder / "head.usda")
+    perf = make_performance(seconds, fps=24, blink=True, say=None,
+                            emotions=[("happiness", 0.6)], seed=3,
+                            resolver=make_resolver(au_table(), emotion_table=emotion_table()))
+    write_animation(perf, folder / f"anim_{int(seconds)}.usda")
+    return folder / "head.usda", folder / f"anim_{int(seconds)}.usda"
+
+
+def _bake(head, anim, out, *extra) -> float:
+    from pipeline import bake
+
+    args = bake._parser().parse_args([str(head), str(anim), "-o", str(out), "--quiet", *extra])
+    t = time.perf_counter()
+    bake.run_bake(args)
+    return time.perf_counter() - t
+
+
+def _floor(head, anim, folder: Path, first: int, last: int) -> float:
+    """pxr alone: author the bake's arrays as time samples and save (arrays precomputed)."""
+    from lw_usd.usd.shot_io import ChunkData, write_floor_layer
+    from pipeline import bake
+
+    spec = bake.BakeSpec(str(head), (str(anim),), (first, last), 24.0, "mesh", None,
+                         "floor", str(folder))
+    blocks = list(bake.compute_chunk(spec, first, last))
+    data = ChunkData(np.concatenate([b.frames for b in blocks]),
+                     np.concatenate([b.points for b in blocks]),
+                     np.concatenate([b.normals for b in blocks]),
+                     np.concatenate([b.extent for b in blocks]),
+                     {k: np.concatenate([b.transforms[k] for b in blocks])
+                      for k in blocks[0].transforms})
+    t = time.perf_counter()
+    write_floor_layer(folder / "floor.usdc", data)
+    return time.perf_counter() - t
+
+
+def _peak_rss_mb(cmd: list[str]) -> float:
+    """Peak resident memory of a child process, MB (Linux ru_maxrss is KB)."""
+    code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    out = subprocess.run([sys.executable, "-c", code, *cmd], check=True, capture_output=True,
+                         text=True).stdout.split()[-1]
+    return int(out) / 1024.0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json-out", default=None)
+    ap.add_argument("--memory", action="store_true", help="also measure 1k vs 10k frames RSS")
+    ap.add_argument("--memory-samples", type=int, default=8)
+    ap.add_argument("--keep", help="keep the outputs in this folder")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(dir=args.keep) as tmp:
+        folder = Path(tmp)
+        head, anim10 = _inputs(folder, 10.0)        # 241 frames
+        _, anim100 = _inputs(folder, 100.0)         # 2401 frames
+        _bake(head, anim10, folder / "warm.usd", "--frames", "0:23")       # imports, caches
+        t240 = _bake(head, anim10, folder / "s240.usd", "--frames", "0:239")
+        floor = _floor(head, anim10, folder, 0, 239)
+        t2400 = _bake(head, anim100, folder / "s2400.usd", "--frames", "0:2399")
+        t2400w = _bake(head, anim100, folder / "s2400w.usd", "--frames", "0:2399",
+                       "--workers", "2")
+        size = sum(p.stat().st_size for p in (folder / "s240.chunks").glob("*.usdc"))
+        result = {
+            "bake_ms_per_frame": round(t240 / 240 * 1e3, 3),
+            "floor_ms_per_frame": round(floor / 240 * 1e3, 3),
+            "ratio": round(t240 / floor, 3),
+            "frames_240_s": round(t240, 3),
+            "frames_2400_s": round(t2400, 3),
+            "scaling_2400_over_240": round(t2400 / t240, 2),
+            "workers2_speedup": round(t2400 / t2400w, 2),
+            "shot_240_mb": round(size / 2**20, 1),
+        }
+        if args.memory:
+            small_head, _ = _inputs(folder, 1.0, samples=args.memory_samples)
+            mem = {}
+            for frames in (1000, 10000):
+                _, an = _inputs(folder, frames / 24.0 + 1, samples=args.memory_samples)
+                out = folder / f"m{frames}.usd"
+                cmd = [sys.executable, "-m", "pipeline", "bake", str(small_head), str(an), "-o",
+                       str(out), "--frames", f"0:{frames - 1}", "--quiet"]
+                mem[frames] = _peak_rss_mb(cmd)
+                for p in (folder / f"m{frames}.chunks").glob("*"):
+                    p.unlink()
+            result["peak_rss_mb_1k_frames"] = round(mem[1000], 1)
+            result["peak_rss_mb_10k_frames"] = round(mem[10000], 1)
+        emit(result, args.json_out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
