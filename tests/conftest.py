@@ -2,30 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
-
-
-def torus_base(nu: int = 18, nv: int = 4, big: float = 10.0, small: float = 4.0) -> np.ndarray:
-    """Level-0 control net ``(nu, nv, 3)`` of a torus (u around the axis, v around the tube)."""
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a = 2 * np.pi * i / nu
-    b = 2 * np.pi * j / nv
-    return np.stack([(big + small * np.cos(b)) * np.cos(a),
-                     (big + small * np.cos(b)) * np.sin(a), small * np.sin(b)], -1)
-
-
-def random_offsets(hs, counts, seed: int = 0, scale: float = 0.3):
-    """Random sparse offsets: ``counts[k-1]`` offsets on level k, magnitude ~scale / 2**k."""
-    rng = np.random.default_rng(seed)
-    lv, ij, vals = [], [], []
-    for k, m in enumerate(counts, start=1):
-        nu, nv = hs.grid_shape(k)
-        flat = rng.choice(nu * nv, m, replace=False)
-        lv.append(np.full(m, k))
-        ij.append(np.stack([flat // nv, flat % nv], 1))
-        vals.append(rng.normal(scale=scale / 2**k, size=(m, 3)))
-    return np.concatenate(lv), np.concatenate(ij), np.concatenate(vals)
+from geometry_fixtures import random_offsets, torus_base
 
 
 @pytest.fixture

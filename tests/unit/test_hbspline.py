@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import random_offsets, torus_base
+from geometry_fixtures import random_offsets, torus_base
 from naive_bspline import clamped_basis, periodic_basis, surface_point
 
 from lw_usd.errors import SurfaceError

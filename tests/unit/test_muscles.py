@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import random_offsets, torus_base
+from geometry_fixtures import random_offsets, torus_base
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

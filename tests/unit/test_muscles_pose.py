@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import torus_base
+from geometry_fixtures import torus_base
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import evaluate_net, make_hierarchy, make_tessellation
