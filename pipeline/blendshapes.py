@@ -1,0 +1,141 @@
+"""``lw blendshapes``: bake a UsdSkel blend-shape rig of a head (and of an animation).
+
+    lw blendshapes HEAD [--anim ANIM ...] -o RIG [--set muscles|facs|arkit|visemes]
+            [--inbetweens auto|N] [--correctives auto|off] [--tolerance CM] [--budget N]
+            [--report FILE] [--solve CACHE] [--smoothing S] [--names apple|suffix|pascal]
+            [--samples N] [--json] [--quiet]
+
+Shapes are baked from the exact muscle model (one per muscle, FACS action unit, ARKit shape or
+viseme), with inbetweens where the response to the weight is not linear; the SkelAnimation's
+weights reproduce ``--anim`` (the activations for the muscles set, a bounded least-squares solve
+of the exact bake otherwise) or a point cache (``--solve``), and corrective combination shapes
+driven by products of weights are added until the largest error is within ``--tolerance``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from pipeline.common import Progress, check_output, make_parser, print_json
+
+__all__ = ["main", "run_blendshapes"]
+
+
+def _parser():
+    p = make_parser("lw blendshapes", __doc__.strip().splitlines()[0])
+    p.add_argument("head", help="head asset (.usda/.usd)")
+    p.add_argument("--anim", action="append", default=[], metavar="ANIM",
+                   help="animation layer (repeatable, strongest first)")
+    p.add_argument("-o", "--output", required=True, help="rig to write (.usd/.usda/.usdc)")
+    p.add_argument("--set", dest="set_name", default="muscles",
+                   choices=("muscles", "facs", "arkit", "visemes"), help="shape set")
+    p.add_argument("--inbetweens", default="auto", metavar="auto|N",
+                   help="auto: add inbetweens until linear interpolation is within half the "
+                   "tolerance; N: N evenly spaced inbetweens per shape")
+    p.add_argument("--correctives", default="auto", choices=("auto", "off"))
+    p.add_argument("--tolerance", type=float, default=0.05, metavar="CM",
+                   help="largest reconstruction error allowed, cm (default 0.05)")
+    p.add_argument("--budget", type=int, default=64, help="most corrective shapes (64)")
+    p.add_argument("--report", metavar="FILE", help="write the error report as JSON")
+    p.add_argument("--solve", metavar="CACHE", help="solve weights from a point cache with "
+                   "the skin's topology (e.g. a baked shot) instead of --anim")
+    p.add_argument("--smoothing", type=float, default=0.0,
+                   help="temporal smoothing of solved weights (0: per frame)")
+    p.add_argument("--names", default="apple", choices=("apple", "suffix", "pascal"),
+                   help="ARKit naming: eyeBlinkLeft | eyeBlink_L | EyeBlinkLeft")
+    p.add_argument("--samples", type=int, help="tessellation vertices per level-0 patch "
+                   "(default: the head's lw:hbs:samplesPerPatch)")
+    p.add_argument("--json", action="store_true", help="JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def _inbetweens(text: str):
+    from lw_usd.errors import UsageError
+
+    if text == "auto":
+        return "auto"
+    try:
+        n = int(text)
+    except ValueError:
+        raise UsageError(f"--inbetweens: expected auto or an integer >= 0, got {text!r}") \
+            from None
+    if not 0 <= n <= 32:
+        raise UsageError(f"--inbetweens: expected auto or an integer in 0..32, got {n}")
+    return n
+
+
+def run_blendshapes(args) -> dict:
+    """Build and write the rig for parsed arguments; returns the summary (with the report)."""
+    from lw_usd.blend import RigOptions, build_rig
+    from lw_usd.errors import UsageError
+    from lw_usd.usd import read_animation, read_head
+    from lw_usd.usd.rig_io import read_point_cache, write_rig
+    from lw_usd.usd.shot_io import compose_layers
+
+    t0 = time.perf_counter()
+    if args.anim and args.solve:
+        raise UsageError("--anim and --solve: expected one source of motion, got both")
+    if args.budget < 0:
+        raise UsageError(f"--budget: expected an integer >= 0, got {args.budget}")
+    if args.samples is not None and args.samples < 1:
+        raise UsageError(f"--samples: expected an integer >= 1, got {args.samples}")
+    if not args.tolerance > 0:
+        raise UsageError(f"--tolerance: expected a length > 0 cm, got {args.tolerance}")
+    if args.smoothing < 0:
+        raise UsageError(f"--smoothing: expected >= 0, got {args.smoothing}")
+    inputs = [args.head, *args.anim] + ([args.solve] if args.solve else [])
+    out = check_output(args.output, inputs)
+    if args.report:
+        check_output(args.report, inputs)
+    stage = compose_layers([*args.anim, args.head])
+    head = read_head(stage)
+    anim = read_animation(stage) if args.anim else None
+    cache = read_point_cache(args.solve) if args.solve else None
+    opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
+                      correctives=args.correctives, tolerance=args.tolerance,
+                      names=args.names, budget=args.budget, smoothing=args.smoothing,
+                      samples_per_patch=args.samples)
+    n_frames = len(anim["frames"]) if anim else 0
+    progress = Progress(n_frames, quiet=args.quiet or not n_frames, label="exact frames ")
+
+    def tick(stage_name: str, n: int) -> None:
+        if stage_name == "frames":
+            progress.update(n)
+
+    rig, report = build_rig(head, anim, options=opts, cache=cache, progress=tick)
+    rig.info.update({"head": os.path.basename(args.head),
+                     "anims": ",".join(os.path.basename(a) for a in args.anim),
+                     "cache": os.path.basename(args.solve) if args.solve else ""})
+    write_rig(rig, out)
+    report["output"] = os.fspath(out)
+    report["bytes"] = out.stat().st_size
+    report["seconds"]["write"] = round(time.perf_counter() - t0 - report["seconds"]["total"], 3)
+    report["seconds"]["total"] = round(time.perf_counter() - t0, 3)
+    if args.report:
+        from pipeline.common import atomic_path
+
+        with atomic_path(args.report) as tmp:
+            tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    report = run_blendshapes(args)
+    summary = {k: v for k, v in report.items()
+               if k not in ("with_correctives", "without_correctives")}
+    if args.json:
+        print_json(summary)
+    elif not args.quiet:
+        err = ""
+        if "max_error_cm" in report:
+            err = (f", max error {report['max_error_cm']:.4f} cm, RMS "
+                   f"{report['rms_error_cm']:.5f} cm over {report['frames']} frames")
+        print(f"wrote {report['output']} ({report['shapes']} shapes + "
+              f"{report['correctives']} correctives, {report['inbetweens']} inbetweens{err}, "
+              f"{report['seconds']['total']} s)")
+    return 0

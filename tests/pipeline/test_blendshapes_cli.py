@@ -1,0 +1,162 @@
+"""``lw blendshapes`` end to end on a small head: sets, names, report, solve, user errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline import blendshapes
+from pipeline.cli import main as lw
+
+
+def _head():
+    from lw_usd.face.model import Bones, Head, MeshPart
+    from lw_usd.hbspline import make_hierarchy
+    from lw_usd.muscles.model import make_muscle
+
+    u = np.arange(18) * (2 * np.pi / 18)
+    v = np.arange(4) * (2 * np.pi / 4)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    ring = 10.0 + 4.0 * np.cos(vv)
+    base = np.stack([ring * np.cos(uu), 4.0 * np.sin(vv), ring * np.sin(uu)], -1)
+    hs = make_hierarchy(base, levels=3, periodic=(True, True))
+    muscles = (
+        make_muscle("ZygomaticMajor_L", "fan", contraction="typeI", level=1,
+                    attachment_level=0, attachment=(2.0, 1.0), insertion=(3.5, 1.25),
+                    angle=35.0, width=0.3, length=1.4, skin_thickness=0.6),
+        make_muscle("OrbicularisOculiPalpebral_L", "sphincter", contraction="typeII", level=2,
+                    attachment_level=0, attachment=(5.0, 2.0), insertion=(5.5, 2.0),
+                    width=0.6, length=1.5, foci=((5.0, 2.0), (6.0, 2.25))),
+    )
+    jw = np.zeros((18, 4))
+    jw[0:4] = 1.0
+    bones = Bones(jaw_weights=jw, neck_weights=np.ones((18, 4)),
+                  jaw_pivot=np.array([0.0, -2.0, -3.0]), jaw_axis=np.array([1.0, 0.0, 0.0]),
+                  jaw_forward=0.25, neck_pivot=np.array([0.0, -8.0, -2.0]),
+                  eye_centers=np.array([[3.0, 4.0, 9.0], [-3.0, 4.0, 9.0]]))
+    tet = np.array([[0, 0, 1], [0.94, 0, -0.33], [-0.47, 0.82, -0.33], [-0.47, -0.82, -0.33]])
+    faces = np.array([0, 1, 2, 0, 2, 3, 0, 3, 1, 1, 3, 2], np.int32)
+    parts = tuple(MeshPart(n, tet * 0.5 + c, np.full(4, 3, np.int32), faces,
+                           np.full((4, 3), 0.9, np.float32), b)
+                  for n, c, b in (("EyeL", (3, 4, 9), "eye_L"), ("EyeR", (-3, 4, 9), "eye_R"),
+                                  ("TeethLower", (0, -0.5, 8), "jaw")))
+    return Head(name="cli", surface=hs, muscles=muscles, landmarks={}, bones=bones,
+                parts=parts, samples_per_patch=4)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    from lw_usd.usd import write_animation, write_head
+
+    d = tmp_path_factory.mktemp("bs")
+    head = _head()
+    write_head(head, d / "head.usda")
+    t = np.linspace(0, 1, 8)
+    write_animation({"fps": 24.0, "frames": np.arange(8.0),
+                     "muscles": {"ZygomaticMajor_L": t, "OrbicularisOculiPalpebral_L": 1 - t},
+                     "jaw": 15 * t, "neck": np.zeros((8, 3)),
+                     "gaze": np.stack([4 * t, 0 * t], -1)}, d / "anim.usda")
+    return d, head
+
+
+def test_default_rig_and_report(files, capsys):
+    d, _ = files
+    rc = blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                           str(d / "rig.usd"), "--report", str(d / "rep.json"), "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    rep = json.loads((d / "rep.json").read_text())
+    assert rep["within_tolerance"] and rep["max_error_cm"] <= 0.05
+    assert len(rep["with_correctives"]["frame_max_cm"]) == 8
+    assert len(rep["with_correctives"]["frame_rms_cm"]) == 8
+    assert summary["shapes"] == 3 and summary["shapes_total"] == 3 + summary["correctives"]
+    from lw_usd.usd.rig_io import read_rig
+
+    back = read_rig(d / "rig.usd")
+    assert back["names"][:3] == ["ZygomaticMajor_L", "OrbicularisOculiPalpebral_L", "jawOpen"]
+
+
+def test_quiet_call_like_the_demo(files, capsys):
+    d, _ = files
+    assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                             str(d / "demo_rig.usd"), "--quiet"]) == 0
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == ""
+
+
+@pytest.mark.parametrize("set_name, names, expect", [
+    ("arkit", "apple", "eyeBlinkLeft"), ("arkit", "suffix", "eyeBlink_L"),
+    ("arkit", "pascal", "EyeBlinkLeft"), ("facs", "apple", "AU45"),
+    ("visemes", "apple", "viseme_PP")])
+def test_sets_and_names(files, set_name, names, expect):
+    from lw_usd.usd.rig_io import read_rig
+
+    d, _ = files
+    out = d / f"rig_{set_name}_{names}.usda"
+    assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                             str(out), "--set", set_name, "--names", names, "--quiet",
+                             "--inbetweens", "2", "--correctives", "off"]) == 0
+    back = read_rig(out)
+    assert expect in back["names"]
+    if set_name == "arkit":
+        assert len(back["names"]) == 52
+    assert np.all((back["weights"] >= 0) & (back["weights"] <= 1))
+
+
+def test_solve_from_a_point_cache(files, tmp_path):
+    from lw_usd.face.evaluate import make_head_evaluator
+    from lw_usd.usd.rig_io import read_rig
+    from lw_usd.usd.shot_io import ChunkData, write_shot
+
+    d, head = files
+    ev = make_head_evaluator(head)
+    w = np.array([[0.0, 0.0], [0.3, 0.0], [0.8, 0.5], [0.0, 0.0]])
+    jaw = np.array([0.0, 0.0, 0.0, 12.0])
+    fb = ev.evaluate(w, jaw, np.zeros((4, 3)), np.zeros((4, 2)))
+    shot = tmp_path / "cache.usd"
+    write_shot(shot, sublayers=[], frames=np.arange(4.0), fps=24.0,
+               inline=ChunkData(np.arange(4.0), fb.points, fb.normals, fb.extent, {}))
+    out = tmp_path / "solved.usd"
+    assert blendshapes.main([str(d / "head.usda"), "--solve", str(shot), "-o", str(out),
+                             "--quiet", "--report", str(tmp_path / "r.json")]) == 0
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["max_error_cm"] <= 0.05
+    back = read_rig(out)
+    got = back["weights"][:, :3]
+    assert np.abs(got[:, :2] - w).max() < 0.02
+    assert np.abs(got[:, 2] * back["info"]["jawDegrees"] - jaw).max() < 0.5
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--inbetweens", "many"], "--inbetweens"),
+    (["--tolerance", "0"], "--tolerance"),
+    (["--set", "blender"], "invalid choice"),
+    (["--solve", "nope.usd"], "--anim and --solve"),
+])
+def test_user_errors_exit_2(files, capsys, extra, needle):
+    d, _ = files
+    rc = lw(["blendshapes", str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+             str(d / "bad.usd"), *extra])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+
+
+def test_missing_head_exit_2(tmp_path, capsys):
+    assert lw(["blendshapes", str(tmp_path / "none.usda"), "-o", str(tmp_path / "r.usd")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_solve_with_wrong_topology(files, tmp_path, capsys):
+    from lw_usd.usd.shot_io import ChunkData, write_shot
+
+    d, _ = files
+    pts = np.zeros((2, 10, 3), np.float32)
+    shot = tmp_path / "small.usd"
+    write_shot(shot, sublayers=[], frames=np.arange(2.0), fps=24.0,
+               inline=ChunkData(np.arange(2.0), pts, None, np.zeros((2, 2, 3), np.float32), {}))
+    assert lw(["blendshapes", str(d / "head.usda"), "--solve", str(shot), "-o",
+               str(tmp_path / "r.usd")]) == 2
+    assert "topology" in capsys.readouterr().err
