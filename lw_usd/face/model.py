@@ -56,8 +56,8 @@ class Head:
     bones : Bones
     parts : tuple of MeshPart        eyes and teeth
     samples_per_patch : int          tessellation density of the baked mesh: vertices per
-                                     level-0 patch along each direction (18x4 base, 32 ->
-                                     576 x 128 = 73,728 vertices)
+                                     level-0 patch along each direction (18x4 base, 16 ->
+                                     288 x 64 = 18,432 vertices)
     """
 
     name: str
@@ -66,4 +66,4 @@ class Head:
     landmarks: dict[str, np.ndarray]
     bones: Bones
     parts: tuple[MeshPart, ...] = ()
-    samples_per_patch: int = 32
+    samples_per_patch: int = 16
