@@ -130,45 +130,12 @@ def compute_chunk(spec: BakeSpec, a: int, b: int, progress=None):
             progress.update(i1 - i0)
 
 
-def prefetch(blocks, depth: int = 2):
-    """Run a block generator in a background thread, ``depth`` blocks ahead.
-
-    numpy releases the GIL in its array loops, so evaluating the next block overlaps with pxr
-    authoring the current one; memory stays bounded by ``depth`` blocks.
-    """
-    import queue
-    import threading
-
-    q: queue.Queue = queue.Queue(maxsize=depth)
-    end = object()
-
-    def work():
-        try:
-            for item in blocks:
-                q.put(item)
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer
-            q.put(("__raise__", exc))
-        finally:
-            q.put(end)
-
-    thread = threading.Thread(target=work, name="lw-bake-eval", daemon=True)
-    thread.start()
-    while True:
-        item = q.get()
-        if item is end:
-            break
-        if isinstance(item, tuple) and item and item[0] == "__raise__":
-            raise item[1]
-        yield item
-    thread.join()
-
-
 def bake_chunk(spec: BakeSpec, a: int, b: int) -> str:
     """Compute frames ``a..b`` and write their chunk file (used by every executor)."""
     from lw_usd.usd.shot_io import write_chunk
 
     path = chunk_path(spec, a, b)
-    write_chunk(path, prefetch(compute_chunk(spec, a, b)), key=spec.key)
+    write_chunk(path, compute_chunk(spec, a, b), key=spec.key)
     return os.fspath(path)
 
 
@@ -281,7 +248,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     reused = 0
     inline = len(chunks) == 1
     if inline:
-        data = prefetch(compute_chunk(spec, first, last, progress))
+        data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
     else:
         chunk_dir.mkdir(exist_ok=True)
