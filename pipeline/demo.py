@@ -27,7 +27,7 @@ def demo_script(duration: float = 10.0, fps: float = 24.0) -> dict:
     return {
         "version": 1, "fps": fps, "duration": d, "seed": 7,
         "blink": {}, "saccades": {}, "breathing": {},
-        "speech": {"text": DEMO_LINE, "start": 0.4},
+        "speech": {"text": DEMO_LINE, "start": 0.4, "audio": "auto"},
         "emotion": [
             {"name": "happiness", "intensity": 0.7, "start": 0.0, "end": 0.42 * d},
             {"name": "surprise", "intensity": 0.8, "start": 0.45 * d, "end": 0.62 * d},
@@ -77,9 +77,24 @@ def main(argv: list[str] | None = None) -> int:
     written["head"] = str(out / "head.usda")
     _say(args.quiet, "compiling the performance ...")
     resolver = make_resolver(au_table(), emotion_table=emotion_table())
-    perf = compile_script(demo_script(args.duration), resolver)
+    import warnings
+    from dataclasses import replace
+
+    from lw_usd.anim.audio import relocate_audio
+    from lw_usd.anim.timing import AnimationWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AnimationWarning)
+        perf = compile_script(demo_script(args.duration), resolver,
+                              audio_path=out / "anim.wav")
+    for w in caught:        # e.g. no espeak-ng: duration-model timing, no sound
+        if issubclass(w.category, AnimationWarning):
+            _say(args.quiet, f"note: {w.message}")
+    perf = replace(perf, audio=relocate_audio(perf.audio, Path.cwd(), out.absolute()))
     write_animation(perf, out / "anim.usda")
     written["anim"] = str(out / "anim.usda")
+    if perf.audio is not None:
+        written["audio"] = str(out / "anim.wav")
     _say(args.quiet, f"baking {perf.n_frames} frames ...")
     from pipeline import bake
 
