@@ -9,6 +9,8 @@ says how to open the results.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import sys
 import time
 from pathlib import Path
@@ -109,14 +111,16 @@ def main(argv: list[str] | None = None) -> int:
             blendshapes = None
         if blendshapes is not None:
             _say(args.quiet, "baking the blendshape rig ...")
-            blendshapes.main([str(out / "head.usda"), "--anim", str(out / "anim.usda"),
-                              "-o", str(out / "rig.usd"), "--quiet"])
+            with contextlib.redirect_stdout(io.StringIO()):   # our summary is the output
+                blendshapes.main([str(out / "head.usda"), "--anim", str(out / "anim.usda"),
+                                  "-o", str(out / "rig.usd"), "--quiet"])
             written["rig"] = str(out / "rig.usd")
     _say(args.quiet, "rendering the preview ...")
     from pipeline import preview
 
-    preview.main([str(out / "shot.usd"), "-o", str(out / "preview.png"), "--size", "320x320",
-                  "--view", "three-quarter"])
+    with contextlib.redirect_stdout(io.StringIO()):
+        preview.main([str(out / "shot.usd"), "-o", str(out / "preview.png"), "--size",
+                      "320x320", "--view", "three-quarter"])
     written["preview"] = str(out / "preview.png")
     dt = time.perf_counter() - t0
     summary = {"outputs": written, "frames": int(perf.n_frames), "seconds": round(dt, 1),
