@@ -3,10 +3,15 @@
     lw anim SCRIPT.toml -o ANIM.usda
     lw anim --duration 10 --blink --say "Hello there" --emotion happiness:0.6 -o ANIM.usda
     lw anim --duration 3 --say "Hello there" --audio none|auto|LINE.wav [--voice en-gb] -o A.usda
+    lw anim --arkit CAPTURE.csv -o ANIM.usda [--fps N]
 
 The layer holds only ``over`` prims with time samples (muscle activations, jaw, neck, gaze),
 so the same layer drives every head and variant built with langwidere. With audio it also
 holds a UsdMedia ``SpatialAudio`` prim ``<head>/Audio`` playing the line in sync.
+
+``--arkit`` retargets an ARKit / Live Link Face CSV take onto the muscles (jaw from
+``jawOpen``, gaze from the ``eyeLook*`` shapes, neck from the head columns when the take has
+them, otherwise the neck is not animated); ``--fps`` resamples it (default: the take's rate).
 
 ``--audio auto`` (the default with ``--say``) synthesizes ``<ANIM stem>.wav`` beside the
 layer with espeak-ng when it is installed and aligns the timing to it; without espeak-ng the
@@ -32,7 +37,10 @@ def _parser():
     p.add_argument("script", nargs="?", help="animation script (.toml or .json)")
     p.add_argument("-o", "--output", required=True, help="animation layer to write (.usda/.usd)")
     p.add_argument("--duration", type=float, help="seconds (shortcut mode, without a script)")
-    p.add_argument("--fps", type=float, default=24.0, help="frames per second (default 24)")
+    p.add_argument("--fps", type=float, help="frames per second (default 24; --arkit: the "
+                   "take's rate)")
+    p.add_argument("--arkit", metavar="CAPTURE.csv",
+                   help="retarget an ARKit / Live Link Face CSV take (instead of a script)")
     p.add_argument("--blink", action="store_true", help="spontaneous blinks")
     p.add_argument("--say", metavar="TEXT", help="speak TEXT (phonemes -> visemes -> muscles)")
     p.add_argument("--emotion", action="append", default=[], metavar="NAME:INTENSITY",
@@ -62,6 +70,30 @@ def _audio_mode(args) -> str:
     return mode
 
 
+def _arkit_performance(args):
+    """The retargeted :class:`~lw_usd.anim.Performance` of ``--arkit``; without head columns
+    in the take its ``neck`` is None (not animated)."""
+    from lw_usd.anim import read_arkit_csv, retarget_take
+    from lw_usd.anim.arkit import load_arkit_table
+    from lw_usd.errors import FileNotFound, UsageError
+
+    others = [name for name, given in (
+        ("SCRIPT", args.script), ("--duration", args.duration is not None),
+        ("--say", args.say), ("--emotion", args.emotion), ("--blink", args.blink),
+        ("--audio", args.audio), ("--voice", args.voice)) if given]
+    if others:
+        raise UsageError(f"--arkit: expected no other animation source, got {', '.join(others)}")
+    path = Path(args.arkit)
+    if not path.is_file():
+        raise FileNotFound(f"@{path}@: --arkit: expected a CSV take, got no such file")
+    take = read_arkit_csv(path)
+    perf = retarget_take(take, fps=args.fps)
+    columns = load_arkit_table()["pose"]["head"]["columns"]
+    if not all(c in take.extras for c in columns):
+        perf = replace(perf, neck=None)
+    return perf
+
+
 def build_performance(args, audio_path: str | os.PathLike | None = None):
     """The :class:`~lw_usd.anim.Performance` the arguments ask for.
 
@@ -74,6 +106,10 @@ def build_performance(args, audio_path: str | os.PathLike | None = None):
     from lw_usd.errors import UsageError
     from lw_usd.face.facs import au_table, emotion_table
 
+    if args.fps is not None and not args.fps > 0:
+        raise UsageError(f"--fps: expected > 0, got {args.fps:g}")
+    if getattr(args, "arkit", None):
+        return _arkit_performance(args)
     resolver = make_resolver(au_table(), emotion_table=emotion_table())
     if args.script:
         if (args.duration is not None or args.say or args.emotion or args.blink
@@ -91,8 +127,6 @@ def build_performance(args, audio_path: str | os.PathLike | None = None):
         raise UsageError("give an animation SCRIPT or --duration SECONDS")
     if not args.duration > 0:
         raise UsageError(f"--duration: expected > 0 seconds, got {args.duration}")
-    if not args.fps > 0:
-        raise UsageError(f"--fps: expected > 0, got {args.fps}")
     emotions = [parse_emotion_option(e) for e in args.emotion]
     mode = _audio_mode(args)
     if mode == "auto" and args.say and (audio_path is None or find_espeak() is None):
@@ -100,7 +134,8 @@ def build_performance(args, audio_path: str | os.PathLike | None = None):
             sys.stderr.write("lw anim: espeak-ng not found; speech timing from the duration "
                              "model, no audio\n")
         mode = "none"
-    return make_performance(args.duration, fps=args.fps, blink=args.blink, say=args.say,
+    return make_performance(args.duration, fps=24.0 if args.fps is None else args.fps,
+                            blink=args.blink, say=args.say,
                             emotions=emotions, seed=args.seed, resolver=resolver,
                             speech_audio=mode if args.say else None, voice=args.voice,
                             audio_path=audio_path)
@@ -109,6 +144,8 @@ def build_performance(args, audio_path: str | os.PathLike | None = None):
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     inputs = [args.script] if args.script else []
+    if args.arkit:
+        inputs.append(args.arkit)
     if args.audio not in (None, "auto", "none"):
         inputs.append(args.audio)
     out = check_output(args.output, inputs)
@@ -131,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     write_animation(perf, out, head_prim=args.head_prim)
     summary = {"output": str(out), "frames": int(perf.n_frames), "fps": perf.fps,
                "start": float(perf.frames[0]), "end": float(perf.frames[-1]),
-               "muscles": len(perf.muscles),
+               "muscles": len(perf.muscles), "neck": perf.neck is not None,
                "audio": None if perf.audio is None else {"path": perf.audio.path,
                                                          "offset": perf.audio.offset}}
     if args.json:

@@ -1,6 +1,6 @@
 """``lw head``: create head assets.
 
-    lw head new -o head.usda [--variant NAME] [--samples N]
+    lw head new -o head.usda [--variant NAME] [--age YEARS] [--samples N]
     lw head list
 """
 
@@ -21,6 +21,8 @@ def _parser():
     new = sub.add_parser("new", help="write a new head asset")
     new.add_argument("-o", "--output", required=True, help="head asset to write (.usda/.usd)")
     new.add_argument("--variant", default="default", help="character ('lw head list')")
+    new.add_argument("--age", type=float, metavar="YEARS",
+                     help="grow or age the character to YEARS (5-95; the heads are 35)")
     new.add_argument("--samples", type=int, help="tessellation vertices per level-0 patch "
                      "(default: the head's own)")
     new.add_argument("--json", action="store_true", help="JSON summary on stdout")
@@ -47,16 +49,24 @@ def main(argv: list[str] | None = None) -> int:
                         f"got {args.variant!r}")
     if args.samples is not None and not 1 <= args.samples <= 256:
         raise UsageError(f"--samples: expected an integer in 1..256, got {args.samples}")
+    from lw_usd.face.aging import AGE_RANGE, age_head
+
+    if args.age is not None and not AGE_RANGE[0] <= args.age <= AGE_RANGE[1]:
+        raise UsageError(f"--age: expected years in {AGE_RANGE[0]:g}..{AGE_RANGE[1]:g}, "
+                         f"got {args.age:g}")
     out = check_output(args.output)
     t0 = time.perf_counter()
     head = build_head(args.variant)
+    if args.age is not None:
+        head = age_head(head, args.age)
     if args.samples is not None:
         head = replace(head, samples_per_patch=args.samples)
     from lw_usd.usd import write_head
 
     write_head(head, out)
     hs = head.surface
-    summary = {"output": str(out), "variant": args.variant, "levels": hs.levels,
+    summary = {"output": str(out), "variant": args.variant, "age": args.age,
+               "levels": hs.levels,
                "offsets": hs.offset_total,
                "offsets_per_level": [hs.offset_count(k) for k in range(hs.levels)],
                "muscles": len(head.muscles), "landmarks": len(head.landmarks),
@@ -64,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"wrote {out} ({args.variant}: {hs.offset_total} offsets, "
+        age = "" if args.age is None else f" at {args.age:g} years"
+        print(f"wrote {out} ({args.variant}{age}: {hs.offset_total} offsets, "
               f"{len(head.muscles)} muscles)")
     return 0
