@@ -5,7 +5,7 @@ at ``u = i`` (around the mouth: 0 upper-lip midline, 4.5 left corner, 9 lower-li
 row ``j`` at ``v = j`` (0 the lips, 1 the mid face and chin, 2 crown / under-chin, 3 the neck
 base rim). The jaw carries the lower half (columns near ``u = 9``) of rows 0 and 1 fully, the
 under-chin row partly and nothing of the neck base, with a smooth blend through the cheeks
-(``u`` between 3 and 6.5 and between 11.5 and 15). The head (neck) weight is 1 on the face
+(``u`` between 1.5 and 7.5 and between 10.5 and 16.5). The head (neck) weight is 1 on the face
 and the skull and 0 on the neck base rim; the throat and the neck between them blend
 through the B-spline basis.
 
@@ -43,7 +43,7 @@ NECK_PIVOT = np.array([0.0, 0.8, -2.8])
 #: forward slide of the jaw at 30 degrees of opening, cm
 JAW_FORWARD = 0.9
 
-_JAW_ROWS = np.array([1.0, 1.0, 0.0, 0.0])
+_JAW_ROWS = np.array([1.0, 1.0, 0.4, 0.0])  # lips, chin, under-chin (part), throat
 
 
 def _smooth(x: np.ndarray) -> np.ndarray:
@@ -54,7 +54,9 @@ def _smooth(x: np.ndarray) -> np.ndarray:
 def jaw_weight_field(u: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Jaw weight of the level-0 vertex at column parameter ``u`` and row ``j`` (0..3)."""
     du = np.abs(np.mod(np.asarray(u, dtype=np.float64) - 9.0 + 9.0, 18.0) - 9.0)
-    around = _smooth((6.0 - du) / 3.5)           # 1 for |u - 9| <= 2.5, 0 for >= 6
+    # 1 for |u - 9| <= 1.5, 0 for >= 7.5: a wide blend, so the level-0 shear of the small
+    # interior rings (throat, cavity) stays gentle and their frames do not flip under a pose
+    around = _smooth((7.5 - du) / 6.0)
     return around * _JAW_ROWS[np.asarray(j)]
 
 

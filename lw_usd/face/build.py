@@ -36,6 +36,9 @@ __all__ = [
 #: offsets allowed per level (level 0 is the 18 x 4 base net itself)
 FIT_BUDGETS = (0, 288, 1152, 800, 250)
 _FIT_PER_PATCH = 32
+#: grid-Laplacian weight of each level's fit: level 1 is smooth, so its frames stay well
+#: conditioned when the bones pose level 0 (no frame flips in the throat and the cavity)
+_FIT_SMOOTHING = (0.0, 0.1, 0.01, 0.005, 0.005)
 _INNER_WEIGHT = 0.35  # the throat and the mouth cavity count less than the face
 _LIP_WEIGHT = 6.0  # the lips (both sides of the contact line) count more
 _EYE_WEIGHT = 3.0  # and the eye sockets
@@ -44,6 +47,7 @@ _EAR_CENTER = np.array([7.0, 4.2, -1.4])  # |x|, y, z of the ears, cm
 _RIM_WEIGHT = 2.0  # so does the rounded neck base, which folds easily
 _EYE_CLEARANCE = 0.04  # cm between an eyeball and the skin
 _TEETH_CLEARANCE = 0.05  # cm between the teeth and the skin
+_TEETH_SETBACK = (0.0, 0.2, 0.4, 0.6, 0.8)  # cm behind the default arch front, tried in turn
 _g = np.linspace(-0.4, 0.4, 9)
 _EYE_SEARCH = np.stack(np.meshgrid(_g, _g, _g, indexing="ij"), -1).reshape(-1, 3)
 
@@ -70,19 +74,20 @@ def lip_separation(hs: HierarchicalSurface, u: np.ndarray) -> np.ndarray:
     return out[0] - out[1]
 
 
-def _close_lips(hs: HierarchicalSurface, *, gap: float = 0.06, level: int = 2,
-                iterations: int = 2) -> HierarchicalSurface:
+def _close_lips(hs: HierarchicalSurface, *, gap: float = 0.07, level: int = 2,
+                iterations: int = 3) -> HierarchicalSurface:
     """Sculpt the lips shut with edit points on the contact line (both lips, both sides).
 
-    Each lip moves vertically by half of its excess separation over ``gap``. Level 2 is fully
-    populated, so the sculpt adds no offsets.
+    Each lip moves vertically by half of its separation minus ``gap`` (apart when the
+    fitted lips overlap or touch). Level 2 is fully populated, so the sculpt adds no
+    offsets.
     """
-    u = np.linspace(0.3, 4.2, 12)
+    u = np.linspace(0.3, 4.2, 24)
     cols = np.concatenate([u, shape.NU - u])
     uv = np.concatenate([np.stack([cols, 0 * cols], 1),
                          np.stack([np.mod(9.0 - cols, shape.NU), 0 * cols], 1)])
     for _ in range(iterations):
-        move = 0.5 * np.maximum(lip_separation(hs, u) - gap, 0.0)
+        move = 0.5 * (lip_separation(hs, u) - gap)
         move = np.concatenate([move, move])
         delta = np.zeros((len(uv), 3))
         delta[: len(cols), 1] = -move
@@ -107,7 +112,7 @@ def fit_default_surface() -> tuple[HierarchicalSurface, HeadFitReport]:
     # fine levels fit the normal residual, except in the eye sockets, whose lining folds
     # back under the lids and needs tangential freedom
     hs, report = fit_head_surface(uv, fine, coarse_points=coarse, weights=weights,
-                                  budgets=FIT_BUDGETS, smoothing=0.005, tangential=eyes,
+                                  budgets=FIT_BUDGETS, smoothing=_FIT_SMOOTHING, tangential=eyes,
                                   plane_from=3, base_smoothing=0.05)
     hs = _close_lips(hs)
     offsets = tuple(hs.offset_count(k) for k in range(hs.levels))
@@ -126,13 +131,29 @@ def _skin_samples(hs: HierarchicalSurface, per_patch: int = 24
     return uv, p, n
 
 
-def _clearance(points: np.ndarray, skin: np.ndarray, normals: np.ndarray) -> np.ndarray:
+def _clearance(points: np.ndarray, skin: np.ndarray, normals: np.ndarray,
+               tree=None) -> np.ndarray:
     """Signed distance-like clearance of points from the skin (> 0 in the air)."""
     from scipy.spatial import cKDTree
 
-    d, i = cKDTree(skin).query(points)
+    d, i = (cKDTree(skin) if tree is None else tree).query(points)
     side = np.einsum("ij,ij->i", points - skin[i], normals[i])
     return np.where(side >= 0, d, -d)
+
+
+def _fit_teeth(name: str, binding: str, y_range: tuple[float, float], front: np.ndarray,
+               y_shift: float, skin: np.ndarray, nrm: np.ndarray, tree) -> MeshPart:
+    """The largest teeth arch (scale 1 .. 0.4) that clears the skin, set back up to 0.8 cm
+    behind ``front`` if the inner lips are in the way at its full depth."""
+    for scale in np.linspace(1.0, 0.4, 31):
+        for back in _TEETH_SETBACK:
+            part = make_teeth(name, binding, arch_front=front - np.array([0.0, 0.0, back]),
+                              half_width=1.85, depth=2.5,
+                              y_range=(y_shift + y_range[0] * scale, y_shift + y_range[1] * scale),
+                              scale=scale)
+            if _clearance(part.points, skin, nrm, tree).min() > _TEETH_CLEARANCE:
+                return part
+    raise FaceError(f"{name} do not fit inside the mouth cavity")
 
 
 def seat_parts(hs: HierarchicalSurface, *, eye_centers: np.ndarray | None = None,
@@ -170,15 +191,8 @@ def seat_parts(hs: HierarchicalSurface, *, eye_centers: np.ndarray | None = None
     lip_z = float(shape.sample_target(np.array([[0.0, 0.0]]), detail=False)[0, 2])
     specs = (("TeethUpper", "skull", (0.06, 0.95)), ("TeethLower", "jaw", (-0.95, -0.06)))
     for name, binding, yr in specs:
-        front = np.array([0.0, 0.0, lip_z - 1.1]) + shift
-        for scale in np.linspace(1.0, 0.4, 31):
-            part = make_teeth(name, binding, arch_front=front, half_width=1.85, depth=2.5,
-                              y_range=(shift[1] + yr[0] * scale, shift[1] + yr[1] * scale),
-                              scale=scale)
-            if _clearance(part.points, skin, nrm).min() > _TEETH_CLEARANCE:
-                break
-        else:
-            raise FaceError(f"{name} do not fit inside the mouth cavity")
+        part = _fit_teeth(name, binding, yr, np.array([0.0, 0.0, lip_z - 1.1]) + shift,
+                          shift[1], skin, nrm, tree)
         parts.append(part)
     return tuple(parts), np.array(seated)
 

@@ -99,7 +99,8 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
                      levels: int = 5, budgets: Sequence[int] = (0, 288, 1000, 850, 300),
                      tols: Sequence[float] = (0.0, 0.05, 0.06, 0.05, 0.04),
                      weights: np.ndarray | None = None, plane_from: int = 2,
-                     tangential: float | np.ndarray = 0.3, smoothing: float = 0.02,
+                     tangential: float | np.ndarray = 0.3,
+                     smoothing: float | Sequence[float] = 0.02,
                      coarse_points: np.ndarray | None = None, coarse_until: int = 2,
                      base_smoothing: float = 0.0,
                      damping: float = 1e-4, min_offset: float = 0.005,
@@ -116,8 +117,9 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
     plane_from : int                    first level whose fit target is mostly normal
     tangential : float or (n,) float64  weight of the tangential residual from that level on
     damping : float                     relative Tikhonov damping of every solve
-    smoothing : float                   relative weight of the grid-Laplacian of each level's
-                                        displacements (inactive neighbours count as zero)
+    smoothing : float or per level      relative weight of the grid-Laplacian of each level's
+                                        displacements (inactive neighbours count as zero);
+                                        a sequence gives one weight per level (index 0 unused)
     min_offset : float, cm              shorter offsets are not stored
     base_smoothing : float              grid-Laplacian weight of the level-0 solve (smoother
                                         base net, better conditioned frames for posing)
@@ -135,6 +137,7 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
     coarse = fine_pts if coarse_points is None else np.asarray(coarse_points, dtype=np.float64)
     pts = coarse
     w = np.ones(len(uv)) if weights is None else np.asarray(weights, dtype=np.float64)
+    smooth_k = np.broadcast_to(np.asarray(smoothing, dtype=np.float64), (levels,))
     tang = np.broadcast_to(np.asarray(tangential, dtype=np.float64), (len(uv),))
     bases = level_bases(tuple(patch_dims), (True, True), levels)
     b0 = _design(bases, 0, uv)
@@ -177,7 +180,7 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
                 rn = np.einsum("ij,ij->i", r, nrm[rows])[:, None] * nrm[rows]
                 r = rn + tang[rows, None] * (r - rn)
             lap = _laplacian(*hs.grid_shape(k))[:, act]
-            d = _solve_points(a[rows], r, damping, lap, smoothing)
+            d = _solve_points(a[rows], r, damping, lap, float(smooth_k[k]))
             nets = push_down(ops, hs.base_points, offsets=dense, stop=k - 1)
             fr = local_frames(ops, k - 1, nets[k - 1]).reshape(-1, 3, 3)
             o = np.einsum("mab,ma->mb", fr[act], d)

@@ -144,7 +144,7 @@ _EYE_COVERS = [
 _NECK_RADII = (5.4, 5.0)  # (x, z) of the neck cylinder, cm
 # the throat tube, the mouth cavity and the lips, cm
 _THROAT_Z = -1.0
-_THROAT_R = 1.2
+_THROAT_R = 2.6  # wide: a thin tube pinches at the coarse levels (docs/head.md)
 _CAVITY_Y = 0.05
 _CAVITY_HALF_WIDTH = 2.95
 _PALATE_HEIGHT = 1.9  # above the cavity axis, cm
@@ -367,7 +367,7 @@ def sample_target(uv: np.ndarray, *, detail: bool = True) -> np.ndarray:
 
 # inner tube: v of the end of the neck-base cut, throat axis and cavity, cm
 _V_CUT = 3.2
-_CORNER_R = 3.2
+_CORNER_R = 4.2
 _TUBE_V = np.array([_V_CUT, 3.45, 3.6, 3.72, 3.8, 4.0])
 _TUBE_S = np.array([0.0, 0.45, 0.62, 0.74, 0.8, 1.0])
 _TUBE_OF_V = PchipInterpolator(_TUBE_V, _TUBE_S)

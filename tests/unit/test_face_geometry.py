@@ -202,11 +202,37 @@ def test_no_self_intersection_neutral(head):
     assert self_intersections(pts) == 0
 
 
-@pytest.mark.xfail(reason="open problem: the level-0 jaw pose shears the throat and the "
-                   "fine offsets swing with it (see docs/head.md)", strict=False)
+@pytest.mark.xfail(reason="open problem: the response is smooth now, but at 30 degrees the "
+                   "level-0 jaw pose folds the floor of the mouth cavity (about 1300 crossing "
+                   "triangle pairs, all inside the mouth, none in the neck; see docs/head.md)",
+                   strict=False)
 def test_no_self_intersection_jaw_open(head):
     _, pts, _ = skin(head.surface, pose_base_points(head, 30.0))
     assert self_intersections(pts) == 0
+
+
+def _largest_step(head, base_points) -> float:
+    """Largest movement (cm) of any tessellated skin point between consecutive poses."""
+    ops = make_operators(head.surface)
+    uv = grid_uv(6)
+    pts = np.array([evaluate_net(push_down(ops, b)[-1], uv, level=head.surface.levels - 1)
+                    for b in base_points])
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=2).max())
+
+
+def test_jaw_response_is_smooth(head):
+    # 0.25 degrees about the hinge moves a point 12 cm away by 0.05 cm; the skin (throat and
+    # mouth cavity included) must follow without frame flips (it once jumped 1.4 cm)
+    assert _largest_step(head, pose_base_points(head, np.arange(0.0, 30.01, 0.25))) < 0.1
+
+
+@pytest.mark.parametrize("axis", [0, 1], ids=["pitch", "yaw"])
+def test_neck_response_is_smooth(head, axis):
+    # 0.5 degrees about the neck pivot moves the crown (about 16 cm away) by 0.14 cm
+    ang = np.arange(-20.0, 20.01, 0.5)
+    neck = np.zeros((len(ang), 3))
+    neck[:, axis] = ang
+    assert _largest_step(head, pose_base_points(head, np.zeros(len(ang)), neck)) < 0.2
 
 
 def test_eyes_and_teeth_clear_the_skin(head):
@@ -246,6 +272,7 @@ def test_bone_weights(head):
     assert b.jaw_weights[0, 0] == 0.0 and b.jaw_weights[0, 1] == 0.0   # upper lip, nose
     assert np.all(b.jaw_weights[:, 3] == 0.0)                          # neck base
     assert 0.0 < b.jaw_weights[5, 1] < 1.0                             # cheek blends
+    assert 0.0 < b.jaw_weights[9, 2] < 1.0                             # under-chin, partly
     assert np.all(b.neck_weights[:, :2] == 1.0)
     assert np.all(b.neck_weights[:, 3] == 0.0)
     np.testing.assert_allclose(b.jaw_axis, [1.0, 0.0, 0.0])
@@ -331,8 +358,9 @@ def test_variant_parts_clear_the_skin(variants):
             assert clearance(part.points, pts, nrm).min() > 0.0
 
 
-@pytest.mark.xfail(reason="open problem: coarse variant edits swing the fine offsets of the "
-                   "throat and lips into each other (see docs/head.md)", strict=False)
+@pytest.mark.xfail(reason="open problem: the coarse variant edits still fold the inner "
+                   "surface (120-470 crossing triangle pairs per variant; see docs/head.md)",
+                   strict=False)
 def test_variants_do_not_self_intersect(variants):
     for v in variants.values():
         _, pts, _ = skin(v.surface)
