@@ -14,9 +14,7 @@ path pxr offers; every file is written to a temporary name and renamed into plac
 
 from __future__ import annotations
 
-import contextlib
 import os
-import secrets
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -26,7 +24,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 import lw_usd
 from lw_usd.errors import OutputError
 from lw_usd.usd.schema import SCHEMA_VERSION
-from lw_usd.usd.stage_io import tf_errors
+from lw_usd.usd.stage_io import save_layer
 
 __all__ = ["animation_range", "ChunkData", "write_chunk", "read_chunk_key", "write_shot",
            "CHUNK_KEY", "write_floor_layer", "compose_layers", "ShotGeometry",
@@ -55,27 +53,6 @@ class ChunkData:
         self.normals = normals
         self.extent = extent
         self.transforms = dict(transforms)
-
-
-def _temp_beside(path: Path) -> Path:
-    return path.with_name(f".{path.stem}.{secrets.token_hex(6)}.tmp{path.suffix}")
-
-
-def _save_layer(layer: Sdf.Layer, target: Path) -> None:
-    tmp = _temp_beside(target)
-    try:
-        with tf_errors(str(target), OutputError):
-            if not layer.Export(os.fspath(tmp)):
-                raise OutputError(f"@{target}@: USD could not write the layer")
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise OutputError(f"@{target}@: {exc.strerror or exc}") from None
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-    existing = Sdf.Layer.Find(os.fspath(target))
-    if existing is not None:
-        existing.Reload(True)
 
 
 def _over(layer: Sdf.Layer, path: Sdf.Path) -> Sdf.PrimSpec:
@@ -141,7 +118,7 @@ def write_chunk(path: str | os.PathLike, blocks: ChunkData | Iterable[ChunkData]
                                          "end": float(frames[-1]),
                                          "frames": int(len(frames))},
                              "langwidere:schemaVersion": SCHEMA_VERSION}
-    _save_layer(layer, target)
+    save_layer(layer, target)
     return target
 
 
@@ -252,7 +229,7 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         _attr(skin_spec, name, tname)
     if inline is not None:
         _author_blocks(layer, head, skin, inline)
-        _save_layer(layer, target)
+        save_layer(layer, target)
         return target
     if not chunks:
         raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
@@ -264,7 +241,7 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     manifest_path = Path(os.fspath(chunks[0])).absolute().with_name("manifest.usda")
     clip_layers = [Sdf.Layer.OpenAsAnonymous(os.fspath(c)) for c in chunks[:1]]
     manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, Sdf.Path(head_prim))
-    _save_layer(manifest, manifest_path)
+    save_layer(manifest, manifest_path)
     # the clips dictionary of Usd.ClipsAPI, authored on the prim spec (no stage needed)
     _over(layer, head).SetInfo("clips", {"default": {
         "assetPaths": Sdf.AssetPathArray(chunk_rel),
@@ -275,7 +252,7 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         "manifestAssetPath": Sdf.AssetPath(rel(manifest_path)),
         "interpolateMissingClipValues": False,
     }})
-    _save_layer(layer, target)
+    save_layer(layer, target)
     return target
 
 
@@ -286,7 +263,7 @@ def write_floor_layer(path: str | os.PathLike, data: ChunkData, *, head_prim: st
     target = Path(os.fspath(path)).absolute()
     layer = Sdf.Layer.CreateAnonymous(".usdc")
     _author_chunk(layer, Sdf.Path(head_prim), skin, data)
-    _save_layer(layer, target)
+    save_layer(layer, target)
     return target
 
 

@@ -186,7 +186,12 @@ def make_stage(path: str | os.PathLike, *, default_prim: str, generator: str,
 
 
 def save_stage(stage: Usd.Stage, path: str | os.PathLike) -> Path:
-    """Write the stage's root layer to ``path`` atomically.
+    """Write the stage's root layer to ``path`` atomically (see :func:`save_layer`)."""
+    return save_layer(stage.GetRootLayer(), path)
+
+
+def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
+    """Write a layer to ``path`` atomically.
 
     The layer is exported to a temporary file in the target folder and renamed into place,
     so readers never see a half-written file and nothing is left behind on error. A layer
@@ -205,7 +210,7 @@ def save_stage(stage: Usd.Stage, path: str | os.PathLike) -> Path:
     tmp = target.with_name(f".{target.stem}.{secrets.token_hex(6)}.tmp{target.suffix}")
     try:
         with tf_errors(str(target), OutputError):
-            if not stage.GetRootLayer().Export(os.fspath(tmp)):
+            if not layer.Export(os.fspath(tmp)):
                 raise OutputError(f"@{target}@: USD could not write the layer")
         os.replace(tmp, target)
     except OSError as exc:
