@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 
 from lw_usd.hbspline import (
     HierarchicalSurface,
+    design_matrix,
     level_bases,
     local_frames,
     make_hierarchy,
@@ -53,16 +54,7 @@ class HeadFitReport:
 
 
 def _design(bases, k: int, uv: np.ndarray, du: int = 0, dv: int = 0) -> sp.csr_matrix:
-    bu, bv = bases[k]
-    iu, wu = bu.locate(uv[:, 0], du)
-    iv, wv = bv.locate(uv[:, 1], dv)
-    n = len(uv)
-    idx = (iu[:, :, None] * bv.n_cv + iv[:, None, :]).reshape(n, 16)
-    w = (wu[:, :, None] * wv[:, None, :]).reshape(n, 16)
-    m = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), 16), idx.ravel())),
-                      shape=(n, bu.n_cv * bv.n_cv))
-    m.sum_duplicates()
-    return m
+    return design_matrix(*bases[k], uv, (du, dv))
 
 
 def _normals(bases, k: int, uv: np.ndarray, net: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ See ``docs/hbspline.md`` for the conventions (parameters in level-0 patch units,
 offset in orthonormal local frames, sparse offsets).
 """
 
-from lw_usd.hbspline.basis import UniformBasis, cubic_weights, make_basis
+from lw_usd.hbspline.basis import UniformBasis, cubic_weights, design_matrix, make_basis
 from lw_usd.hbspline.edit import edit_point, edit_points, overlay_mask, support_weights
 from lw_usd.hbspline.fit import FitReport, fit_hierarchy, sample_grid
 from lw_usd.hbspline.hierarchy import (
@@ -26,6 +26,7 @@ from lw_usd.hbspline.tessellate import Tessellation, cage_topology, grid_quads, 
 __all__ = [
     "UniformBasis",
     "cubic_weights",
+    "design_matrix",
     "make_basis",
     "edit_point",
     "edit_points",

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 
-__all__ = ["UniformBasis", "make_basis", "cubic_weights"]
+__all__ = ["UniformBasis", "make_basis", "cubic_weights", "design_matrix"]
 
 
 def cubic_weights(x: np.ndarray, deriv: int = 0) -> np.ndarray:
@@ -206,3 +206,22 @@ def make_basis(n_spans: int, *, periodic: bool = True, h: float = 1.0) -> Unifor
         raise SurfaceError(f"knot spacing must be > 0, got {h}")
     n_cv = int(n_spans) if periodic else int(n_spans) + 3
     return UniformBasis(n_cv, bool(periodic), float(h))
+
+
+def design_matrix(bu: UniformBasis, bv: UniformBasis, uv: np.ndarray,
+                  deriv: tuple[int, int] = (0, 0)) -> sp.csr_matrix:
+    """Sparse tensor-product collocation matrix ``(n, bu.n_cv * bv.n_cv)`` at ``uv (n, 2)``.
+
+    Row ``r`` holds the 16 basis values (or derivatives ``deriv``) at ``uv[r]``; columns are the
+    row-major CV indices ``i * bv.n_cv + j``.
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    iu, wu = bu.locate(uv[:, 0], deriv[0])
+    iv, wv = bv.locate(uv[:, 1], deriv[1])
+    n = len(uv)
+    idx = (iu[:, :, None] * bv.n_cv + iv[:, None, :]).reshape(n, 16)
+    w = (wu[:, :, None] * wv[:, None, :]).reshape(n, 16)
+    m = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), 16), idx.ravel())),
+                      shape=(n, bu.n_cv * bv.n_cv))
+    m.sum_duplicates()
+    return m

@@ -15,6 +15,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from lw_usd.errors import SurfaceError
+from lw_usd.hbspline.basis import design_matrix
 from lw_usd.hbspline.hierarchy import (
     HierarchicalSurface,
     level_bases,
@@ -60,16 +61,7 @@ def sample_grid(patch_dims: tuple[int, int], periodic: tuple[bool, bool], per_pa
 
 
 def _design(bases, level: int, uv: np.ndarray) -> sp.csr_matrix:
-    bu, bv = bases[level]
-    iu, wu = bu.locate(uv[:, 0])
-    iv, wv = bv.locate(uv[:, 1])
-    n = len(uv)
-    idx = (iu[:, :, None] * bv.n_cv + iv[:, None, :]).reshape(n, 16)
-    w = (wu[:, :, None] * wv[:, None, :]).reshape(n, 16)
-    m = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), 16), idx.ravel())),
-                      shape=(n, bu.n_cv * bv.n_cv))
-    m.sum_duplicates()
-    return m
+    return design_matrix(*bases[level], uv)
 
 
 def _solve(a: sp.csr_matrix, r: np.ndarray, damping: float) -> np.ndarray:
