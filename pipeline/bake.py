@@ -90,8 +90,9 @@ def _compose(head: str, anims):
 _JOB_CACHE: dict = {}
 
 
-def _job(spec: BakeSpec):
-    """Per-process cache of (evaluator, animation arrays) for a spec."""
+def _job(spec: BakeSpec, stage=None):
+    """Per-process cache of (evaluator, animation arrays) for a spec (``stage``: the composed
+    stage when the caller already has it)."""
     job = _JOB_CACHE.get(spec.key)
     if job is None:
         import numpy as np
@@ -99,7 +100,7 @@ def _job(spec: BakeSpec):
         from lw_usd.face.evaluate import make_head_evaluator
         from lw_usd.usd import read_animation, read_head
 
-        stage = _compose(spec.head, spec.anims)
+        stage = _compose(spec.head, spec.anims) if stage is None else stage
         head = read_head(stage)
         frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
         anim = read_animation(stage, None, frames)
@@ -139,9 +140,9 @@ def bake_chunk(spec: BakeSpec, a: int, b: int) -> str:
     return os.fspath(path)
 
 
-def _frame_range(args) -> tuple[int, int]:
+def _frame_range(args, rng) -> tuple[int, int]:
+    """``--frames``, else the animation layers' range ``rng`` (from ``animation_range``)."""
     from lw_usd.errors import UsageError
-    from lw_usd.usd.shot_io import animation_range
 
     if args.frames:
         try:
@@ -152,7 +153,6 @@ def _frame_range(args) -> tuple[int, int]:
         if last < first:
             raise UsageError(f"--frames: expected A <= B, got {args.frames!r}")
         return first, last
-    rng = animation_range(args.anims)
     return (rng[0], rng[1]) if rng else (0, 0)
 
 
@@ -212,26 +212,26 @@ def run_bake(args) -> dict:
     inputs = [args.head, *args.anims]
     out = check_output(args.output, inputs)
     stage = _compose(args.head, args.anims)
-    first, last = _frame_range(args)
     from lw_usd.usd.shot_io import animation_range
 
     rng = animation_range(args.anims)
+    first, last = _frame_range(args, rng)
     fps = float(args.fps or (rng[2] if rng else 24.0))
     if not fps > 0:
         raise UsageError(f"--fps: expected > 0, got {fps}")
     from lw_usd.usd import read_head
 
-    read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
+    head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
     client = _dask_client(args.scheduler) if args.scheduler else None
     try:
-        return _bake(args, out, inputs, first, last, fps, client, t0)
+        return _bake(args, out, inputs, first, last, fps, client, t0, stage, head)
     finally:
         if client is not None:
             client.close()
 
 
-def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float
-          ) -> dict:
+def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float,
+          stage, head) -> dict:
     import lw_usd
     from lw_usd.usd.shot_io import read_chunk_key, write_shot
 
@@ -248,6 +248,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     reused = 0
     inline = len(chunks) == 1
     if inline:
+        _job(spec, stage)                 # this process evaluates: reuse the composed stage
         data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
     else:
@@ -271,13 +272,13 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         data = None
     import numpy as np
 
-    ev = _job(spec)[0]
-    topology = ev.cage_topology() if args.form == "cage" else None
+    # the workers evaluated the chunks; the parent needs the evaluator only for a cage
+    topology = _job(spec, stage)[0].cage_topology() if args.form == "cage" else None
     write_shot(out, sublayers=[*args.anims, args.head],
                frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
                chunks=chunk_files, inline=data, topology=topology,
                provenance={"bakeKey": key, "form": args.form},
-               xform_prims=[p.name for p in ev.head.parts])
+               xform_prims=[p.name for p in head.parts])
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),
