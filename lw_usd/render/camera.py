@@ -265,26 +265,16 @@ def make_camera(
     )
     if projection == "orthographic":
         distance = 2.0 * depth_half + 2.0 * half + 1.0
-        return Camera(
-            eye=_tuple(centre + back * distance),
-            target=_tuple(centre),
-            up=_tuple(up),
-            width=width,
-            height=height,
-            projection="orthographic",
-            half_height=float(half),
-            fov_deg=float(fov_deg),
-        )
-    tan_h = math.tan(math.radians(fov_deg) / 2.0)
-    # The nearest face of the box is the widest in the image; fit it.
-    distance = half / tan_h + depth_half
+    else:
+        # The nearest face of the box is the widest in the image; fit it.
+        distance = half / math.tan(math.radians(fov_deg) / 2.0) + depth_half
     return Camera(
         eye=_tuple(centre + back * distance),
         target=_tuple(centre),
         up=_tuple(up),
         width=width,
         height=height,
-        projection="perspective",
+        projection=projection,
         half_height=float(half),
         fov_deg=float(fov_deg),
     )
