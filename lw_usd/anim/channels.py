@@ -25,6 +25,7 @@ import re
 from dataclasses import dataclass
 
 from lw_usd.errors import AnimationError
+from lw_usd.face.names import MUSCLE_BASES, MUSCLE_NAMES
 
 __all__ = [
     "MUSCLE_BASES",
@@ -39,35 +40,6 @@ __all__ = [
     "channel_width",
 ]
 
-#: the anatomical muscles every head has, without side suffix
-MUSCLE_BASES: tuple[str, ...] = (
-    "FrontalisMedial",
-    "FrontalisLateral",
-    "CorrugatorSupercilii",
-    "Procerus",
-    "LevatorPalpebrae",
-    "OrbicularisOculiOrbital",
-    "OrbicularisOculiPalpebral",
-    "LevatorLabiiSuperiorisAlaequeNasi",
-    "LevatorLabiiSuperioris",
-    "ZygomaticMinor",
-    "ZygomaticMajor",
-    "LevatorAnguliOris",
-    "Buccinator",
-    "DepressorAnguliOris",
-    "DepressorLabiiInferioris",
-    "Mentalis",
-    "Risorius",
-    "Platysma",
-    "Incisivus",
-    "OrbicularisOrisUpper",
-    "OrbicularisOrisLower",
-    "CompressorNaris",
-    "DilatorNaris",
-)
-
-#: every muscle name, ``<Base>_L`` then ``<Base>_R`` per base (46 names)
-MUSCLE_NAMES: tuple[str, ...] = tuple(f"{b}_{s}" for b in MUSCLE_BASES for s in ("L", "R"))
 
 #: muscles of the upper face (brows, lids, nose); the rest belong to the mouth / lower face
 UPPER_FACE_BASES: frozenset[str] = frozenset(

@@ -37,6 +37,7 @@ from lw_usd.errors import FaceError
 from lw_usd.face import shape
 from lw_usd.face.landmarks import mirror_uv
 from lw_usd.face.model import Head
+from lw_usd.face.names import MUSCLE_BASES
 from lw_usd.hbspline import evaluate_net, make_operators, push_down
 from lw_usd.muscles.model import Muscle, make_muscle
 
@@ -48,16 +49,6 @@ __all__ = [
     "make_skin_query",
     "muscle_specs",
 ]
-
-#: the base names of the default muscles, in order (each has ``_L`` and ``_R``)
-MUSCLE_BASES: tuple[str, ...] = (
-    "FrontalisMedial", "FrontalisLateral", "CorrugatorSupercilii", "Procerus",
-    "LevatorPalpebrae", "OrbicularisOculiOrbital", "OrbicularisOculiPalpebral",
-    "LevatorLabiiSuperiorisAlaequeNasi", "LevatorLabiiSuperioris", "ZygomaticMinor",
-    "ZygomaticMajor", "LevatorAnguliOris", "Buccinator", "DepressorAnguliOris",
-    "DepressorLabiiInferioris", "Mentalis", "Risorius", "Platysma", "Incisivus",
-    "OrbicularisOrisUpper", "OrbicularisOrisLower", "CompressorNaris", "DilatorNaris",
-)
 
 #: distance between the upper eyelids (cm) of a head on which the placement offsets below are
 #: centimetres; on other heads they scale with that distance
