@@ -16,6 +16,7 @@ from lw_usd.hbspline import HierarchicalSurface, evaluate_net, make_operators, p
 
 __all__ = [
     "LANDMARK_NAMES",
+    "eyelid_points",
     "find_landmarks",
     "landmark_points",
     "mirror_uv",
@@ -67,7 +68,9 @@ def _samples(hs: HierarchicalSurface, per_patch: int) -> tuple[np.ndarray, np.nd
     return uv, evaluate_net(net, uv, periodic=hs.periodic, level=hs.levels - 1)
 
 
-def _eyelid_points() -> dict[str, np.ndarray]:
+def eyelid_points() -> dict[str, np.ndarray]:
+    """The left lid midpoints of the target shape (cm): where the margins of
+    :data:`~lw_usd.face.shape.APERTURE` meet the eyeball's vertical through its centre."""
     h0, v0, _, av_up, av_dn = np.radians(shape.APERTURE)
     out = {}
     r = shape.EYE_RADIUS + shape.LID_THICKNESS
@@ -114,7 +117,7 @@ def find_landmarks(hs: HierarchicalSurface, *, per_patch: int = 24) -> dict[str,
     out["NoseTip"] = uv[np.flatnonzero(nose)[np.argmax(pts[nose, 2])]].copy()
     out["Crown"] = uv[np.flatnonzero(outer)[np.argmax(pts[outer, 1])]].copy()
     targets = {k: (np.asarray(p), s) for k, (p, s) in _NEAREST.items()}
-    targets.update({k: (p, "o") for k, p in _eyelid_points().items()})
+    targets.update({k: (p, "o") for k, p in eyelid_points().items()})
     for name, (p, where) in targets.items():
         sel = outer if where == "o" else inner
         i = np.flatnonzero(sel)[np.argmin(np.linalg.norm(pts[sel] - p, axis=1))]

@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from lw_usd.errors import FaceError
 from lw_usd.face import shape
-from lw_usd.face.landmarks import mirror_uv
+from lw_usd.face.landmarks import eyelid_points, mirror_uv
 from lw_usd.face.model import Head
 from lw_usd.face.names import MUSCLE_BASES
 from lw_usd.hbspline import evaluate_net, make_operators, push_down
@@ -164,11 +164,19 @@ def _uv(name: str, duv=(0.0, 0.0)) -> Callable[[SkinQuery], np.ndarray]:
     return lambda q: q.landmark_uv(name) + np.asarray(duv, dtype=np.float64)
 
 
-def _lids(side: str, duv) -> Callable[[SkinQuery], np.ndarray]:
-    """The middle of the lid landmarks (in parameter space) plus ``duv``."""
+def _canthus(side: str, corner: float) -> Callable[[SkinQuery], np.ndarray]:
+    """The medial (``corner = -1``) or lateral (``+1``) canthus of eye ``side``: where the
+    lid margins meet on the aperture of :data:`lw_usd.face.shape.APERTURE`, placed relative
+    to the upper-lid landmark (so it scales with the head)."""
+    h0, v0, ah, _, _ = np.radians(shape.APERTURE)
+    r = shape.EYE_RADIUS + shape.LID_THICKNESS
+    h = h0 + corner * ah
+    corner_pt = shape.EYE_CENTERS[0] + r * np.array([np.sin(h) * np.cos(v0), np.sin(v0),
+                                                     np.cos(h) * np.cos(v0)])
+    offset = corner_pt - eyelid_points()["UpperEyelid_L"]
+
     def at(q: SkinQuery) -> np.ndarray:
-        mid = 0.5 * (q.landmark_uv(f"UpperEyelid_{side}") + q.landmark_uv(f"LowerEyelid_{side}"))
-        return mid + np.asarray(duv, dtype=np.float64)
+        return q.near(q.lm(f"UpperEyelid_{side}", offset))
     return at
 
 
@@ -207,9 +215,9 @@ def muscle_specs() -> tuple[MuscleSpec, ...]:
                    length=1.9, width=0.8, skin_thickness=0.25,
                    anatomy="nasal frontal bone, maxilla, medial palpebral ligament -> "
                            "around the orbit"),
-        MuscleSpec("OrbicularisOculiPalpebral", "sphincter", "typeI", 4, 4,
-                   _pair(_lids("L", (0.128, -0.295)), _lids("L", (-0.068, 0.181))),
-                   length=1.58, width=0.8, skin_thickness=0.0,
+        MuscleSpec("OrbicularisOculiPalpebral", "sphincter", "typeIII", 4, 4,
+                   _pair(_canthus("L", -1.0), _canthus("L", 1.0)),
+                   length=2.8, width=0.8, skin_thickness=0.0,
                    anatomy="medial palpebral ligament -> lateral palpebral raphe (lids)"),
         # --- nose and upper lip --------------------------------------------------------
         MuscleSpec("LevatorLabiiSuperiorisAlaequeNasi", "fan", "typeI", 3, 1,

@@ -9,7 +9,7 @@ vectorized operations over the entries, whatever the number of muscles. See
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import HierarchicalSurface
+from lw_usd.muscles.closure import rotate_entries
 from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, node_parameters
 from lw_usd.muscles.model import Muscle
 
@@ -116,6 +117,11 @@ class LevelPlan:
     stencil: sp.csr_matrix       # (3 nU, n_k) position, d/du, d/dv at the touched vertices
     ends: tuple[tuple[int, sp.csr_matrix, np.ndarray], ...]   # (level, rows, slots of 2 Mk)
     target_ratio: np.ndarray     # (Mk, 1, 1)
+    #: Type III sphincters (lw_usd.muscles.closure): their entries, rotation at activation 1
+    #: (E_r, 1) and pivots in the nodes' frames (E_r, 3)
+    rot_entries: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    rot_phi: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+    rot_pivot: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @cached_property
     def has_axis(self) -> bool:
@@ -297,6 +303,11 @@ def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
             h += s2
     normal *= h[..., None]
     out += normal
+    if len(plan.rot_entries) and not pull_only:
+        rot = plan.rot_entries
+        em_r, ev_r = em[rot], ev[rot]
+        theta = a[em_r] * plan.rot_phi
+        out[rot] += rotate_entries(su[ev_r], sv[ev_r], axis[em_r], theta, plan.rot_pivot)
     return out
 
 
@@ -344,10 +355,18 @@ def build_level_plan(hs: HierarchicalSurface, k: int, idx: list[int],
         uv = np.array([u for _, u in items])
         ends.append((lev, basis_rows(hs, lev, uv), slots))
     tr = np.array([f.target_ratio for f in fields]).reshape(mk, 1, 1)
+    phi = np.concatenate([f.closure.phi if f.closure is not None else np.zeros(len(f.vertices))
+                          for f in fields])[order]
+    piv = np.concatenate([f.closure.pivot if f.closure is not None
+                          else np.zeros((len(f.vertices), 3)) for f in fields])[order]
+    rotating = np.concatenate([np.full(len(f.vertices), f.closure is not None)
+                               for f in fields])[order]
+    rot = np.flatnonzero(rotating).astype(np.int64)
     return LevelPlan(k, np.asarray(idx), verts, starts.astype(np.int64), inv.astype(np.int64),
                      np.concatenate(ent_m)[order].astype(np.int64),
                      col(wt, 3), col(wa, 3), col(wl, 3), col(bu), col(ti), col(t2),
-                     col(t3).astype(bool), stencil, tuple(ends), tr)
+                     col(t3).astype(bool), stencil, tuple(ends), tr,
+                     rot, phi[rot].reshape(-1, 1), np.ascontiguousarray(piv[rot]))
 
 
 def calibrate_level(hs: HierarchicalSurface, plan: LevelPlan, neutral: list[np.ndarray],
@@ -368,6 +387,8 @@ def calibrate_level(hs: HierarchicalSurface, plan: LevelPlan, neutral: list[np.n
     bulge = np.zeros(mk)
     verts = plan.vertices[plan.ent_vertex]
     for j, (m, f) in enumerate(zip(muscles, fields)):
+        if f.closure is not None:      # a rotation in radians: nothing to calibrate
+            continue
         sel = plan.ent_muscle == j
         ref = basis_rows(hs, k, f.ref_uv[None])
         w = np.asarray(ref[:, verts[sel]].todense()).ravel()

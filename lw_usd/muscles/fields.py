@@ -34,7 +34,9 @@ and the activation):
               (linear contraction about the midpoint, faded beyond the ends)
 - sphincter:  ellipse from the foci and the string ``l |F1 - F2|``; r = elliptic radius;
               w = fade(r; 1/2, 1);  d = w (C - P) / L,  C = centre of the foci on the surface
-              (linear contraction towards the centre inside r < 1/2, faded to the rim)
+              (linear contraction towards the centre inside r < 1/2, faded to the rim);
+              a Type III sphincter over an eyeball instead turns its lids round the eye
+              centre onto the line of its foci (:mod:`lw_usd.muscles.closure`)
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lw_usd.hbspline import HierarchicalSurface, evaluate_net
+from lw_usd.muscles.closure import Closure, closure_geometry
 from lw_usd.muscles.model import Muscle
 
 __all__ = [
@@ -124,6 +127,8 @@ class MuscleField:
     ref_travel : float           pull there at activation 1, as a fraction of ``L``; -1 for a
                                  sphincter (25% of the reference point's distance to the centre)
     bulge_uv : (2,) float64      where the Type I bulge is ``skin_thickness * L * thickening``
+    closure : Closure or None    a Type III sphincter's rotation about its bulge
+                                 (:mod:`lw_usd.muscles.closure`), aligned with ``vertices``
     """
 
     vertices: np.ndarray = field(repr=False)
@@ -138,6 +143,7 @@ class MuscleField:
     ref_uv: np.ndarray = field(repr=False)
     ref_travel: float
     bulge_uv: np.ndarray = field(repr=False)
+    closure: Closure | None = field(default=None, repr=False)
 
 
 def _chart(hs: HierarchicalSurface, net_k: np.ndarray, k: int, centre: np.ndarray
@@ -152,10 +158,13 @@ def _chart(hs: HierarchicalSurface, net_k: np.ndarray, k: int, centre: np.ndarra
     return np.array([[t1 @ su, t1 @ sv], [t2 @ su, t2 @ sv]])
 
 
-def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle) -> MuscleField:
+def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
+               bulges: np.ndarray | None = None) -> MuscleField:
     """The influence of muscle ``m`` on the nodes of its level, from the neutral level net.
 
-    ``net_k`` is the neutral ``(nu_k, nv_k, 3)`` net of level ``m.level``.
+    ``net_k`` is the neutral ``(nu_k, nv_k, 3)`` net of level ``m.level``; ``bulges (n, 3)``
+    are the centres a Type III sphincter can close round (the eyeballs; the nearest to its
+    foci is used).
     """
     k = m.level
     uv = node_parameters(hs, k)
@@ -175,6 +184,12 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle) -> MuscleF
         r = np.sqrt((x / a) ** 2 + (y / b) ** 2)
         w = fade(r, SPHINCTER_PLATEAU, 1.0)
         zero = np.zeros_like(w)
+        if m.contraction == "typeIII" and _over_bulge(hs, net_k, m, bulges) is not None:
+            rot = np.array([e1, [-e1[1], e1[0]]]) / c
+
+            def to_chart(at: np.ndarray) -> np.ndarray:
+                return (wrap_uv(hs, at - centre) @ g.T) @ rot.T
+            return _closure_field(hs, net_k, m, uv, r, to_chart, bulges)
         ref_q = SPHINCTER_PLATEAU * a * e1
         ref_uv = centre + np.linalg.solve(g, ref_q)
         return _pack(w, zero, zero, w, w, 0.0, np.stack([centre, centre]), (k, k),
@@ -231,6 +246,72 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle) -> MuscleF
     mid = att + 0.5 * d_ai
     return _pack(env, zero, s_ax, zero, env, 0.0, ends, (k, k), ends[1], 0.5 * MAX_SHORTENING,
                  mid)
+
+
+def _over_bulge(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, bulges
+                ) -> np.ndarray | None:
+    """The bulge centre (eyeball) a sphincter lies over, or None: the nearest of ``bulges``
+    to the midpoint of its foci, if it is nearer than the foci are apart."""
+    if bulges is None or len(bulges) == 0:
+        return None
+    foci = evaluate_net(net_k, m.foci, periodic=hs.periodic, level=m.level)
+    b = np.asarray(bulges, dtype=np.float64).reshape(-1, 3)
+    d = np.linalg.norm(b - foci.mean(0), axis=1)
+    j = int(np.argmin(d))
+    return b[j] if d[j] < np.linalg.norm(foci[1] - foci[0]) else None
+
+
+def _closure_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, uv: np.ndarray,
+                   r: np.ndarray, to_chart, bulges) -> MuscleField:
+    """A Type III sphincter: the rotation of :mod:`lw_usd.muscles.closure` inside its ellipse.
+
+    ``r`` is the elliptic radius of the sphincter's ellipse at the nodes ``uv``; ``to_chart``
+    maps parameters to chart coordinates in units of half the focal distance.
+    """
+    k = m.level
+    idx = np.flatnonzero(r < 1.0)
+    kw = dict(periodic=hs.periodic, level=k)
+
+    def frames(at: np.ndarray):
+        su = evaluate_net(net_k, at, deriv=(1, 0), **kw)
+        sv = evaluate_net(net_k, at, deriv=(0, 1), **kw)
+        tu = su / np.maximum(np.linalg.norm(su, axis=1, keepdims=True), 1e-300)
+        n = np.cross(su, sv)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        return evaluate_net(net_k, at, **kw), (tu, np.cross(n, tu), n)
+
+    f1, f2 = m.foci
+    centre = f1 + 0.5 * wrap_uv(hs, f2 - f1)
+    # the lid margins are found on the surface sampled four times finer than the nodes
+    duv = wrap_uv(hs, uv[idx] - centre)
+    step = 0.25 / np.array([hs.bases[k][0].n_cv, hs.bases[k][1].n_cv]) * \
+        np.asarray(hs.patch_dims, dtype=np.float64)
+    axes = [np.arange(duv[:, i].min(), duv[:, i].max() + step[i], step[i]) for i in range(2)]
+    su_, sv_ = np.meshgrid(*axes, indexing="ij")
+    suv = centre + np.stack([su_.ravel(), sv_.ravel()], -1)
+    for i, per in enumerate(hs.periodic):
+        if per:
+            suv[:, i] = np.mod(suv[:, i], hs.patch_dims[i])
+    sq = to_chart(suv)
+    inside = np.hypot(*sq.T) < 3.0 * m.length
+    suv, sq = suv[inside], sq[inside]
+    spts, (_, _, sn) = frames(suv)
+    pts, frm = frames(uv[idx])
+    foci = evaluate_net(net_k, m.foci, **kw)
+    pivot = _over_bulge(hs, net_k, m, bulges)
+    q = to_chart(uv[idx])
+    cl = closure_geometry(m.name, pts, frm, q[:, 0], q[:, 1],
+                          fade(r[idx], SPHINCTER_PLATEAU, 1.0), (spts, sn, sq[:, 1]),
+                          foci, pivot)
+    keep = np.abs(cl.phi) > _CUT
+    sel = idx[keep]
+    w = np.abs(cl.phi[keep]) / max(float(np.abs(cl.phi).max()), _CUT)
+    zero = np.zeros(len(sel))
+    closure = Closure(cl.phi[keep], cl.pivot[keep], cl.centre, cl.radius, cl.margin)
+    return MuscleField(sel.astype(np.int64), w, zero, zero, zero, zero, 0.0,
+                       np.stack([f1, f1 + wrap_uv(hs, f2 - f1)]), (k, k),
+                       np.asarray(centre, dtype=np.float64), 0.0, np.asarray(centre),
+                       closure)
 
 
 def _pack(weight, w_target, w_axis, w_linear, bulge, target_ratio, ends_uv, ends_level,

@@ -10,6 +10,8 @@ name : str
     Anatomical name with side suffix, e.g. ``ZygomaticMajor_L``.
 kind : {"fan", "sheet", "sphincter", "triangular", "pinned", "floating"}   [kind]
 contraction : {"typeI", "typeII", "typeIII"}                               [contraction]
+    A ``typeIII`` sphincter whose foci lie over an eyeball of the rig's bones closes its
+    fissure by turning the lids round the eye (:mod:`lw_usd.muscles.closure`).
 level : int
     Level of the hierarchy whose control vertices the muscle moves.        [level]
 attachment_level : int

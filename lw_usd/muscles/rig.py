@@ -383,7 +383,8 @@ def make_muscle_rig(surface: HierarchicalSurface, muscles: Sequence[Muscle],
     lengths = np.zeros(nm)
     for i, m in enumerate(ms):
         try:
-            f = make_field(hs, neutral[m.level], m)
+            f = make_field(hs, neutral[m.level], m,
+                           None if bones is None else bones.eye_centers)
             pts = [basis_rows(hs, lev, uv[None]) @ neutral[lev].reshape(-1, 3)
                    for lev, uv in zip(f.ends_level, f.ends_uv)]
         except SurfaceError as exc:

@@ -64,4 +64,5 @@ def test_default_head_arkit_names(demo):
     back = read_rig(d / "arkit.usda")
     assert tuple(back["names"]) == ARKIT_NAMES
     blink = back["shapes"]["eyeBlinkLeft"]
-    assert len(blink["point_indices"]) > 10 and np.abs(blink["offsets"]).max() > 0.1
+    # the closure moves the lids alone: about ten vertices at 4 samples per patch
+    assert len(blink["point_indices"]) >= 8 and np.abs(blink["offsets"]).max() > 0.5

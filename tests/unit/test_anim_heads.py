@@ -117,11 +117,6 @@ def test_blinks_move_the_lids_and_open_again(blinks):
     assert np.all(d[:, 2] >= 0.9 * d[:, 0]), d   # and open again after the blink
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "full palpebral activation closes the default head's lids only to ~70% of the neutral "
-    "UpperEyelid_L-LowerEyelid_L distance (1.28 -> 0.87 cm, measured 08:45 UTC): upper lid "
-    "-0.57 cm, lower +0.15 cm; the OrbicularisOculiPalpebral layout/gain "
-    "(lw_usd/face/muscle_layout.py) is outside this test's files"))
 def test_full_blinks_close_the_lids(blinks):
     _, _, d = blinks
     ratio = d[:, 1] / d[:, 0]

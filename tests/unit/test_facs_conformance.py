@@ -176,12 +176,34 @@ def test_left_right_symmetry(face):
     assert np.allclose(left, right * np.array([-1.0, 1.0, 1.0]), atol=0.03)
 
 
-@pytest.mark.xfail(strict=True, reason="a normalized muscle shortens by at most 25% "
-                   "(paper §2.3.4), so no lid muscle closes the aperture; full closure "
-                   "needs the eyelid rotation of spec-notes §3.1")
-def test_blink_closes_the_aperture_to_a_tenth(face):
-    p = face.delta("45")["_points"]
-    assert _aperture(p) <= 0.1 * _aperture(face.neutral)
+def _opening(p: dict, side: str = "L") -> float:
+    """The lid opening across the fissure: the lid landmarks' distance in the sagittal (y, z)
+    plane (the two landmarks sit ~0.1 cm apart sideways on the sampled surface, which is no
+    opening)."""
+    d = p[f"UpperEyelid_{side}"] - p[f"LowerEyelid_{side}"]
+    return float(np.hypot(d[1], d[2]))
+
+
+@pytest.mark.parametrize("au", ["43", "45"])
+def test_blink_closes_the_aperture_to_a_tenth(face, au):
+    p = face.delta(au)["_points"]
+    for side in "LR":
+        assert _opening(p, side) <= 0.1 * _opening(face.neutral, side)
+        # closed, not crossed: the upper lid ends at most a little below the lower one
+        assert p[f"UpperEyelid_{side}"][1] - p[f"LowerEyelid_{side}"][1] > -0.1
+
+
+def test_wink_closes_one_eye(face):
+    p = face.delta("46")["_points"]
+    assert _opening(p, "L") <= 0.1 * _opening(face.neutral, "L")
+    assert _opening(p, "R") > 0.9 * _opening(face.neutral, "R")
+
+
+def test_half_blink_half_closes(face):
+    """Closure is gradual: half the activation leaves roughly half the opening."""
+    p = face.points({"au:45": 0.5})
+    ratio = _opening(p) / _opening(face.neutral)
+    assert 0.35 < ratio < 0.7
 
 
 def test_everything_at_full_activation_stays_finite(face):

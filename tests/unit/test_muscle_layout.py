@@ -59,7 +59,10 @@ def test_kinds_contractions_and_levels_follow_the_paper(by_name, head):
         assert m["ZygomaticMajor"].kind == "fan"
         for b in ("FrontalisMedial", "FrontalisLateral"):
             assert m[b].kind == "sheet" and m[b].contraction == "typeIII"
-        others = [x for b, x in m.items() if not b.startswith("Frontalis")]
+        # the lids slide over the globe: the Type III (curvature-following) sphincter
+        assert m["OrbicularisOculiPalpebral"].contraction == "typeIII"
+        others = [x for b, x in m.items()
+                  if not b.startswith("Frontalis") and b != "OrbicularisOculiPalpebral"]
         assert all(x.contraction == "typeI" for x in others)
         for b, x in m.items():
             assert 2 <= x.level <= top, b
