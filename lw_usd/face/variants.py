@@ -1,11 +1,17 @@
 """Character variants made from the default head by a few dozen coarse edits (paper Figs 10-12).
 
 Each variant is a list of edit points: a surface parameter (a landmark or an explicit
-``(u, v)``), a world displacement (cm) and the level whose vertices carry it (0 or 1). Levels
-0 and 1 are fully populated on the default head, so a variant adds no offsets: the fine
-detail (levels 2-4) rides along on the moved coarse surface (reference + offset). Landmarks
-and the parameterization are unchanged; the eyes and teeth are re-seated on the new shape.
-Edits on the character's left are mirrored to the right automatically.
+``(u, v)``), a world displacement (cm) and the level whose vertices carry it (0, 1 or 2).
+Levels 0-2 are fully populated on the default head, so a variant adds no offsets: the fine
+detail rides along on the moved coarse surface (reference + offset). Landmarks and the
+parameterization are unchanged; the eyes and teeth are re-seated on the new shape. Edits on
+the character's left are mirrored to the right automatically.
+
+Edits shape the face and the head, never the inside: the change an edit makes to a level's
+vertices fades out over ``v`` in :data:`EDIT_FADE` and is zero from there to the lips, over
+the neck-base rim, the throat and the mouth cavity. At the rim the outer skin turns into the
+throat and the two sheets lie close, so moving one and not the other folded them through each
+other (120-470 crossing triangle pairs per variant before).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from lw_usd.face.model import Head
 from lw_usd.hbspline import HierarchicalSurface, evaluate_net, make_operators, push_down
 from lw_usd.hbspline.edit import edit_points
 
-__all__ = ["VARIANTS", "variant_edits", "make_variant", "apply_edits"]
+__all__ = ["VARIANTS", "EDIT_FADE", "variant_edits", "make_variant", "apply_edits", "edit_weight"]
 
 # (where, (dx, dy, dz) cm, level); where = landmark name or (u, v); "_L" edits are mirrored
 _Edit = tuple[str | tuple[float, float], tuple[float, float, float], int]
@@ -29,11 +35,11 @@ _Edit = tuple[str | tuple[float, float], tuple[float, float, float], int]
 VARIANTS: dict[str, tuple[_Edit, ...]] = {
     # exaggerated: tall skull, big nose, round cheeks, small chin, big ears
     "cartoon": (
-        ("Crown", (0.0, 2.4, 0.0), 0),
-        ((0.0, 2.3), (0.0, 1.0, -0.8), 0),
+        ("Crown", (0.0, 2.4, 0.0), 1),
+        ((0.0, 2.3), (0.0, 1.0, -0.8), 1),
         ("Forehead", (0.0, 0.8, 0.6), 1),
         ((2.0, 1.75), (0.7, 0.6, 0.0), 1),
-        ("NoseTip", (0.0, -0.1, 1.1), 1),
+        ("NoseTip", (0.0, -0.1, 1.1), 2),         # level 2: the lip below stays closed
         ("Cheek_L", (0.9, -0.1, 0.5), 1),
         ("Jaw_L", (-0.3, 0.1, 0.0), 1),
         ("Chin", (0.0, 0.3, -0.6), 1),
@@ -81,6 +87,17 @@ VARIANTS: dict[str, tuple[_Edit, ...]] = {
 
 #: overall strength of the variant edits (1 = the tabulated displacements)
 _STRENGTH = 0.8
+#: ``v`` over which an edit's change to the vertices fades from 1 to 0 (neck towards its base);
+#: from its end to the lips (``v = 4``: neck-base rim, throat, mouth cavity) edits change nothing
+EDIT_FADE = (2.0, 2.7)
+
+
+def edit_weight(v: np.ndarray) -> np.ndarray:
+    """How much of an edit a vertex at parameter ``v`` takes: 1 on the face and the head,
+    a smooth fade over :data:`EDIT_FADE`, 0 inside (see the module doc)."""
+    v = np.mod(np.asarray(v, dtype=np.float64), shape.NV)
+    t = np.clip((v - EDIT_FADE[0]) / (EDIT_FADE[1] - EDIT_FADE[0]), 0.0, 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
 
 
 def _mirror_delta(d: np.ndarray) -> np.ndarray:
@@ -107,11 +124,20 @@ def variant_edits(head: Head, name: str) -> list[tuple[np.ndarray, np.ndarray, i
 
 def apply_edits(hs: HierarchicalSurface, edits: list[tuple[np.ndarray, np.ndarray, int]]
                 ) -> HierarchicalSurface:
-    """Apply edit points level by level (coarsest first); each level's edits are solved jointly."""
+    """Apply edit points level by level (coarsest first); each level's edits are solved
+    jointly, and the change to each vertex is scaled by :func:`edit_weight` of its row."""
     for level in sorted({e[2] for e in edits}):
         sel = [e for e in edits if e[2] == level]
-        hs = edit_points(hs, np.array([e[0] for e in sel]), np.array([e[1] for e in sel]),
-                         level)
+        new = edit_points(hs, np.array([e[0] for e in sel]), np.array([e[1] for e in sel]),
+                          level)
+        nu, nv = hs.grid_shape(level)
+        w = edit_weight(np.arange(nv) * (shape.NV / nv))[None, :, None]
+        if level == 0:
+            hs = hs.with_base_points(hs.base_points + w * (new.base_points - hs.base_points))
+        else:
+            dense = hs.dense_offsets()
+            dense[level] = dense[level] + w * (new.dense_offsets()[level] - dense[level])
+            hs = hs.with_dense_offsets(dense)
     return hs
 
 

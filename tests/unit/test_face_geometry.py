@@ -358,9 +358,6 @@ def test_variant_parts_clear_the_skin(variants):
             assert clearance(part.points, pts, nrm).min() > 0.0
 
 
-@pytest.mark.xfail(reason="open problem: the coarse variant edits still fold the inner "
-                   "surface (120-470 crossing triangle pairs per variant; see docs/head.md)",
-                   strict=False)
 def test_variants_do_not_self_intersect(variants):
     for v in variants.values():
         _, pts, _ = skin(v.surface)
