@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         "size_ratio_cache_over_rig": round(cache_bytes / rig_bytes, 2),
         "shapes": rep["shapes"], "null_shapes": rep["null_shapes"],
         "inbetweens": rep["inbetweens"], "correctives": rep["correctives"],
+        "corrective_inbetweens": rep["corrective_inbetweens"],
+        "largest_corrective_offset_cm": round(rep["largest_corrective_offset_cm"], 4),
         "tolerance_cm": rep["tolerance_cm"],
         "max_error_cm": round(rep["max_error_cm"], 5),
         "rms_error_cm": round(rep["rms_error_cm"], 6),

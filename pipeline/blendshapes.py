@@ -1,9 +1,9 @@
 """``lw blendshapes``: bake a UsdSkel blend-shape rig of a head (and of an animation).
 
     lw blendshapes HEAD [--anim ANIM ...] -o RIG [--set muscles|facs|arkit|visemes]
-            [--inbetweens auto|N] [--correctives auto|off] [--tolerance CM] [--budget N]
-            [--report FILE] [--solve CACHE] [--smoothing S] [--names apple|suffix|pascal]
-            [--samples N] [--json] [--quiet]
+            [--inbetweens auto|N] [--correctives auto|off] [--corrective-inbetweens auto|0]
+            [--tolerance CM] [--budget N] [--report FILE] [--solve CACHE] [--smoothing S]
+            [--names apple|suffix|pascal] [--samples N] [--json] [--quiet]
 
 Shapes are baked from the exact muscle model (one per muscle, FACS action unit, ARKit shape or
 viseme), with inbetweens where the response to the weight is not linear; the SkelAnimation's
@@ -36,6 +36,10 @@ def _parser():
                    help="auto: add inbetweens until linear interpolation is within half the "
                    "tolerance; N: N evenly spaced inbetweens per shape")
     p.add_argument("--correctives", default="auto", choices=("auto", "off"))
+    p.add_argument("--corrective-inbetweens", default="auto", choices=("auto", "0"),
+                   help="auto: correctives respond through inbetweens (the interaction rule is "
+                   "degree 1 in the activations); 0: linear correctives, for importers that "
+                   "read no inbetweens")
     p.add_argument("--tolerance", type=float, default=0.05, metavar="CM",
                    help="largest reconstruction error allowed, cm (default 0.05)")
     p.add_argument("--budget", type=int, default=64, help="most corrective shapes (64)")
@@ -98,6 +102,8 @@ def run_blendshapes(args) -> dict:
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
                       correctives=args.correctives, tolerance=args.tolerance,
                       names=args.names, budget=args.budget, smoothing=args.smoothing,
+                      corrective_inbetweens=("auto" if args.corrective_inbetweens == "auto"
+                                             else 0),
                       samples_per_patch=args.samples)
     n_frames = len(anim["frames"]) if anim else 0
     progress = Progress(n_frames, quiet=args.quiet or not n_frames, label="exact frames ")

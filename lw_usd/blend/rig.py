@@ -15,7 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lw_usd.blend.correct import DEFAULT_BUDGET, corrective_weights, fit_correctives
+from lw_usd.blend.correct import (
+    DEFAULT_BUDGET,
+    PROFILE,
+    corrective_weights,
+    fit_correctives,
+    shape_overlap,
+)
 from lw_usd.blend.sets import JAW_DEGREES, SETS, Recipe, make_recipes
 from lw_usd.blend.shapes import (
     Shape,
@@ -40,6 +46,9 @@ __all__ = ["BlendRig", "RigOptions", "build_rig", "rig_points", "DEFAULT_TOLERAN
 #: default reconstruction tolerance, cm
 DEFAULT_TOLERANCE = 0.05
 BLOCK = 24
+#: two shapes may drive a corrective together when they move a common point by more than this
+#: fraction of the tolerance
+OVERLAP_EPS = 0.1
 
 
 @dataclass(frozen=True)
@@ -49,7 +58,9 @@ class RigOptions:
     set_name : one of SETS; inbetweens : "auto" or int; correctives : "auto" or "off";
     tolerance : cm; names : naming style; budget : most correctives;
     smoothing : temporal smoothing of solved weights; samples_per_patch : tessellation;
-    jaw_triples : also offer correctives driven by ``w_i * w_j * w_jawOpen``
+    jaw_triples : also offer correctives driven by ``w_i * w_j * w_jawOpen``;
+    corrective_inbetweens : "auto" (the response profile of :mod:`.correct`) or 0 (linear
+    correctives, for importers that read no inbetweens)
     """
 
     set_name: str = "muscles"
@@ -61,6 +72,7 @@ class RigOptions:
     smoothing: float = 0.0
     samples_per_patch: int | None = None
     jaw_triples: bool = True
+    corrective_inbetweens: str | int = "auto"
 
 
 @dataclass(frozen=True)
@@ -182,6 +194,9 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
         raise UsageError(f"--set: expected one of {', '.join(SETS)}, got {o.set_name!r}")
     if not o.tolerance > 0:
         raise UsageError(f"--tolerance: expected a length > 0 cm, got {o.tolerance}")
+    if o.corrective_inbetweens not in ("auto", 0):
+        raise UsageError(f"--corrective-inbetweens: expected auto or 0, got "
+                         f"{o.corrective_inbetweens!r}")
     if o.correctives not in ("auto", "off"):
         raise UsageError(f"--correctives: expected auto or off, got {o.correctives!r}")
     if anim is not None and cache is not None:
@@ -318,7 +333,11 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
                                   budget=o.budget, other_max=other_max,
                                   active=np.array([not s.null for s in shapes]),
                                   modulator=jaw_cols[0] if jaw_cols and o.jaw_triples
-                                  else None)
+                                  else None,
+                                  overlap=shape_overlap(shapes, len(neutral),
+                                                        OVERLAP_EPS * o.tolerance),
+                                  profile=PROFILE if o.corrective_inbetweens == "auto"
+                                  else ())
             correctives, pairs = fit.shapes, fit.pairs
             resid = fit.residual.reshape(resid.shape)
         timings["correctives"] = time.perf_counter() - t
@@ -333,6 +352,7 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
         w = np.zeros((nf, len(shapes)))
     w_all = np.concatenate([w, corrective_weights(w, pairs)], 1) if len(pairs) else w
     report["correctives"] = len(correctives)
+    report["corrective_inbetweens"] = int(sum(s.n_inbetweens for s in correctives))
     report["largest_corrective_offset_cm"] = float(max(
         (np.abs(s.offsets).max() for s in correctives), default=0.0))
     report["shapes_total"] = len(all_shapes)
@@ -346,6 +366,7 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
                    float(jaw_deg),
                    {"set": o.set_name, "tolerance": float(o.tolerance),
                     "inbetweens": str(o.inbetweens), "correctives": o.correctives,
+                    "corrective_inbetweens": str(o.corrective_inbetweens),
                     "names": o.names, "source": "solve" if cache is not None else
                     ("animation" if anim is not None else "none")})
     return rig, report

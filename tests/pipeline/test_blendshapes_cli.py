@@ -78,6 +78,33 @@ def test_default_rig_and_report(files, capsys):
     assert back["names"][:3] == ["ZygomaticMajor_L", "OrbicularisOculiPalpebral_L", "jawOpen"]
 
 
+def test_corrective_inbetweens(files):
+    from lw_usd.usd.rig_io import read_rig
+
+    d, _ = files
+    out = {}
+    for mode in ("auto", "0"):
+        rig = d / f"rig_ci_{mode}.usd"
+        assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                                 str(rig), "--quiet", "--corrective-inbetweens", mode,
+                                 "--report", str(d / f"ci_{mode}.json")]) == 0
+        rep = json.loads((d / f"ci_{mode}.json").read_text())
+        back = read_rig(rig)
+        corr = [(v, back["weights"][:, back["names"].index(k)].max())
+                for k, v in back["shapes"].items() if v["drivers"]]
+        assert len(corr) == rep["correctives"] >= 1
+        assert back["info"]["corrective_inbetweens"] == mode
+        out[mode] = (rep, corr)
+    rep, corr = out["auto"]
+    assert rep["corrective_inbetweens"] == sum(len(c["inbetweens"]) for c, _ in corr) > 0
+    for c, peak in corr:       # below a peak near 1, the offsets hold from the peak to 1
+        if peak < 0.95:
+            assert np.isclose(c["inbetweens"][-1][0], peak, atol=1e-4)
+            assert np.array_equal(c["offsets"], c["inbetweens"][-1][1])
+    rep, corr = out["0"]
+    assert rep["corrective_inbetweens"] == 0 and not any(c["inbetweens"] for c, _ in corr)
+
+
 def test_quiet_call_like_the_demo(files, capsys):
     d, _ = files
     assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
@@ -133,6 +160,7 @@ def test_solve_from_a_point_cache(files, tmp_path):
     (["--inbetweens", "many"], "--inbetweens"),
     (["--tolerance", "0"], "--tolerance"),
     (["--set", "blender"], "invalid choice"),
+    (["--corrective-inbetweens", "3"], "invalid choice"),
     (["--solve", "nope.usd"], "--anim and --solve"),
 ])
 def test_user_errors_exit_2(files, capsys, extra, needle):

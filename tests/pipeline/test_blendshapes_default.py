@@ -46,11 +46,40 @@ def test_default_head_muscles_rig(demo):
     frame_max = np.array(rep["with_correctives"]["frame_max_cm"])[pick]
     assert np.allclose(err, frame_max, atol=1e-4)        # pxr's UsdSkel agrees with the report
     assert rep["max_error_cm"] < rep["without_correctives"]["max_cm"]
-    if not rep["within_tolerance"]:
-        # the current default head responds erratically to small jaw openings (0.4 cm at
-        # 0.5 degrees; a 1.4 cm jump near 5.3 degrees in the mouth interior), which no
-        # blend-shape rig can follow; reported to the lead
-        pytest.xfail(f"default head jaw response not smooth: max {rep['max_error_cm']:.3f} cm")
+    assert rep["within_tolerance"] and rep["max_error_cm"] <= rep["tolerance_cm"] == 0.05
+
+
+def test_default_head_full_demo_within_tolerance(tmp_path):
+    """The demo's 10 s performance on the default head at its own tessellation (what
+    ``lw demo`` and ``bench/blendshapes.py`` bake): every frame within the default tolerance,
+    measured against the exact bake, and independently through pxr's UsdSkel."""
+    from lw_usd.anim import compile_script, make_resolver
+    from lw_usd.blend import RigOptions, build_rig
+    from lw_usd.face.evaluate import make_head_evaluator
+    from lw_usd.face.facs import au_table, emotion_table
+    from lw_usd.usd.rig_io import compute_skin_points, write_rig
+    from pipeline.demo import demo_script
+
+    head = build.build_head("default")
+    perf = compile_script(demo_script(10.0), make_resolver(au_table(),
+                                                           emotion_table=emotion_table()))
+    anim = {"fps": perf.fps, "frames": perf.frames, "muscles": perf.muscles, "jaw": perf.jaw,
+            "neck": perf.neck, "gaze": perf.gaze}
+    ev = make_head_evaluator(head)
+    rig, rep = build_rig(head, anim, options=RigOptions(), evaluator=ev)
+    assert rep["within_tolerance"], f"max {rep['max_error_cm']:.4f} cm"
+    assert max(rep["with_correctives"]["frame_max_cm"]) <= 0.05
+    assert rep["correctives"] <= 64
+    assert rep["largest_corrective_offset_cm"] < 1.0            # no huge cancelling shapes
+    frame_max = np.array(rep["with_correctives"]["frame_max_cm"])
+    pick = np.unique(np.r_[np.argsort(-frame_max)[:3], 0, len(frame_max) - 1])
+    acts = ev.activation_matrix(perf.muscles, len(perf.frames))[pick]
+    exact = ev.evaluate(acts, perf.jaw[pick], perf.neck[pick], perf.gaze[pick]).points
+    write_rig(rig, tmp_path / "rig.usd")
+    got = compute_skin_points(tmp_path / "rig.usd", perf.frames[pick])
+    err = np.linalg.norm(got - exact, axis=-1).max(axis=1)
+    assert np.allclose(err, frame_max[pick], atol=1e-4)   # pxr's UsdSkel agrees (worst frames)
+    assert err.max() <= 0.05
 
 
 def test_default_head_arkit_names(demo):

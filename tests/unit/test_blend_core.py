@@ -17,6 +17,7 @@ from lw_usd.blend import (
     segment_coefficients,
     solve_weights,
 )
+from lw_usd.blend.correct import corrective_profile, corrective_weights, fit_correctives
 from lw_usd.blend.sets import alias_name
 from lw_usd.blend.shapes import bake_shapes
 from lw_usd.errors import UsageError
@@ -248,6 +249,62 @@ def test_bad_options_raise(head, ev):
         build_rig(head, None, options=RigOptions(tolerance=0), evaluator=ev)
     with pytest.raises(UsageError, match="--correctives"):
         build_rig(head, None, options=RigOptions(correctives="on"), evaluator=ev)
+    with pytest.raises(UsageError, match="--corrective-inbetweens: expected auto or 0"):
+        build_rig(head, None, options=RigOptions(corrective_inbetweens=2), evaluator=ev)
+
+
+def test_corrective_profile_nodes_and_hold():
+    nodes, hold = corrective_profile(0.3)
+    assert hold and np.allclose(nodes, [0.0333, 0.1333, 0.3])        # sqrt steps, rounded
+    nodes, hold = corrective_profile(0.97)                       # the peak is about 1 anyway
+    assert not hold and np.allclose(nodes, [0.1078, 0.4311])
+    nodes, hold = corrective_profile(0.3, ())
+    assert not hold and len(nodes) == 0                          # linear
+    assert all(np.all((n > 0) & (n < 1)) and np.all(np.diff(n) > 0)
+               for n, _ in map(corrective_profile, np.linspace(0.01, 1.0, 50)))
+
+
+def _degree_one_case(nf: int = 40):
+    """Two drivers rising and falling together (an expression at varying intensity, their
+    ratio drifting) and a miss ``min(w_a, 1.2 w_b) * c`` like the interaction rule's."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, nf)
+    s = np.sin(np.pi * t) ** 2
+    w = np.stack([0.6 * s, 0.5 * s * (0.8 + 0.2 * t), 0.3 * t], 1)
+    c = rng.normal(scale=0.1, size=(30, 3))
+    miss = np.minimum(w[:, 0], 1.2 * w[:, 1])[:, None, None] * c[None]
+    return w, miss, c
+
+
+def test_correctives_follow_a_degree_one_miss():
+    w, miss, c = _degree_one_case()
+    names = ["a", "b", "c"]
+    fit = fit_correctives(miss, np.arange(30), w, names, tolerance=0.02, budget=1)
+    assert len(fit.shapes) == 1
+    s = fit.shapes[0]
+    assert s.drivers == ("a", "b") and s.name == "a_x_b"
+    peak = float((w[:, 0] * w[:, 1]).max())
+    assert np.allclose(s.weights, corrective_profile(peak)[0])
+    assert np.array_equal(s.offsets[-1], s.offsets[-2])          # holds from the peak to 1
+    assert fit.frame_max.max() <= 0.02 < np.linalg.norm(miss, axis=-1).max() / 5
+    # the rig plays it: UsdSkel's piecewise-linear rule on the product of the weights
+    rig_w = np.concatenate([np.zeros((len(w), 3)),
+                            corrective_weights(w, fit.pairs)], 1)
+    shapes = [Shape(n, np.zeros(1, np.int32), np.zeros(0), np.zeros((1, 1, 3), np.float32),
+                    np.zeros((1, 1, 3), np.float32), null=True) for n in names]
+    got = deform(np.zeros((30, 3)), [*shapes, s], rig_w)
+    assert np.abs(got - miss).max() <= 0.02
+    # a corrective linear in the product cannot follow it
+    lin = fit_correctives(miss, np.arange(30), w, names, tolerance=0.02, budget=1, profile=())
+    assert lin.shapes[0].n_inbetweens == 0 and lin.frame_max.max() > 2 * fit.frame_max.max()
+
+
+def test_corrective_candidates_need_overlapping_shapes():
+    w, miss, _ = _degree_one_case()
+    overlap = np.array([[1, 0, 1], [0, 1, 1], [1, 1, 1]], bool)      # a and b never meet
+    fit = fit_correctives(miss, np.arange(30), w, ["a", "b", "c"], tolerance=0.02, budget=2,
+                          overlap=overlap)
+    assert fit.shapes and all(set(s.drivers) != {"a", "b"} for s in fit.shapes)
 
 
 def test_rig_without_animation(head, ev):
