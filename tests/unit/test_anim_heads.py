@@ -101,7 +101,9 @@ def blinks(default_head, rigs, resolver):
     idx = np.array([[p - 18, p, q] for p, q in zip(peaks, after)]).ravel()
     nets = _frame_values(rigs["default"], perf, idx)
     pts = _points(default_head, nets, ["UpperEyelid_L", "LowerEyelid_L"])
-    d = np.linalg.norm(pts[:, 0] - pts[:, 1], axis=1).reshape(-1, 3)
+    # the lid opening across the fissure: the landmarks' distance in the sagittal (y, z)
+    # plane (they sit ~0.1 cm apart sideways, which is no opening)
+    d = np.linalg.norm((pts[:, 0] - pts[:, 1])[:, 1:], axis=1).reshape(-1, 3)
     return perf, onsets, d
 
 
@@ -120,7 +122,7 @@ def test_blinks_move_the_lids_and_open_again(blinks):
 def test_full_blinks_close_the_lids(blinks):
     _, _, d = blinks
     ratio = d[:, 1] / d[:, 0]
-    assert np.all(ratio <= 0.3), ratio
+    assert np.all(ratio <= 0.1), ratio           # shut at the peak of a full blink
 
 
 # --- speech ------------------------------------------------------------------------------
