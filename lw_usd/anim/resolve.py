@@ -27,42 +27,7 @@ from lw_usd.anim.channels import MUSCLE_NAMES, UPPER_FACE_BASES, VISEMES, parse_
 from lw_usd.anim.emotion import DEFAULT_EMOTION_AUS
 from lw_usd.errors import AnimationError
 
-__all__ = ["FALLBACK_AU_MUSCLES", "TableResolver", "make_resolver"]
-
-#: a direct reading of spec-notes §3.1 (one AU -> its listed muscles), used only when no
-#: FACS table is given; ``jaw`` entries are degrees at full intensity
-FALLBACK_AU_MUSCLES: dict[str, dict[str, float]] = {
-    "1": {"FrontalisMedial": 1.0},
-    "2": {"FrontalisLateral": 1.0},
-    "4": {"CorrugatorSupercilii": 1.0, "Procerus": 0.6},
-    "5": {"LevatorPalpebrae": 1.0},
-    "6": {"OrbicularisOculiOrbital": 1.0},
-    "7": {"OrbicularisOculiPalpebral": 0.6},
-    "9": {"LevatorLabiiSuperiorisAlaequeNasi": 1.0},
-    "10": {"LevatorLabiiSuperioris": 1.0},
-    "11": {"ZygomaticMinor": 1.0},
-    "12": {"ZygomaticMajor": 1.0},
-    "13": {"LevatorAnguliOris": 1.0},
-    "14": {"Buccinator": 1.0},
-    "15": {"DepressorAnguliOris": 1.0},
-    "16": {"DepressorLabiiInferioris": 1.0},
-    "17": {"Mentalis": 1.0},
-    "18": {"Incisivus": 1.0, "OrbicularisOrisUpper": 0.3, "OrbicularisOrisLower": 0.3},
-    "20": {"Risorius": 1.0, "Platysma": 0.4},
-    "22": {"OrbicularisOrisUpper": 0.6, "OrbicularisOrisLower": 0.6},
-    "23": {"OrbicularisOrisUpper": 0.7, "OrbicularisOrisLower": 0.7},
-    "24": {"OrbicularisOrisUpper": 1.0, "OrbicularisOrisLower": 1.0, "Mentalis": 0.3},
-    "25": {"DepressorLabiiInferioris": 0.3, "jaw": 2.0},
-    "26": {"jaw": 12.0},
-    "27": {"jaw": 28.0},
-    "28": {"OrbicularisOrisUpper": 0.8, "OrbicularisOrisLower": 0.8},
-    "38": {"DilatorNaris": 1.0},
-    "39": {"CompressorNaris": 1.0},
-    "41": {"OrbicularisOculiPalpebral": 0.3},
-    "43": {"OrbicularisOculiPalpebral": 1.0},
-    "45": {"OrbicularisOculiPalpebral": 1.0},
-    "46": {"OrbicularisOculiPalpebral": 1.0},
-}
+__all__ = ["TableResolver", "make_resolver"]
 
 _BASE = {m: m.rsplit("_", 1)[0] for m in MUSCLE_NAMES}
 
@@ -169,10 +134,15 @@ def make_resolver(au_table: Mapping | None = None, *, emotion_table: Mapping | N
     Parameters
     ----------
     au_table : mapping AU (int or str, "AU12" accepted) -> {muscle: weight}, optional
-        The FACS table; default :data:`FALLBACK_AU_MUSCLES`.
+        The FACS table; default the shipped, editable one (``lw_usd/face/data/facs.json``,
+        :func:`lw_usd.face.facs.au_table`).
     emotion_table : mapping emotion -> {AU: intensity}, optional
         Default :data:`~lw_usd.anim.emotion.DEFAULT_EMOTION_AUS`.
     """
-    aus = _normalise_au_table(au_table if au_table is not None else FALLBACK_AU_MUSCLES)
+    if au_table is None:
+        from lw_usd.face.facs import au_table as shipped_au_table
+
+        au_table = shipped_au_table()
+    aus = _normalise_au_table(au_table)
     emos = {str(k): dict(v) for k, v in (emotion_table or DEFAULT_EMOTION_AUS).items()}
     return TableResolver(aus, emos)
