@@ -43,12 +43,12 @@ LID_STRETCH = np.radians(25.0)
 #: the lid margin's lip, where the skin turns into the socket: the last samples whose normal
 #: still faces away from the eye centre by more than this cosine
 MARGIN_FACING = 0.5
-#: the margins turn this much past the canthal plane: lids of finite thickness press together
-CLOSURE_OVERLAP = 0.12
 #: skin beyond the lid shell (brow, cheek) takes a share of the rotation that fades from the
 #: shell radius (times ``SHELL_START``) to this multiple of it
 SHELL_START = 1.15
 SHELL_REACH = 1.6
+#: half-width (chart units: half the focal distance) of the blend between the two lids
+SIDE_BLEND = 0.05
 #: positions along the canthal line (canthi at -1, +1) where the lid margins are measured
 MARGIN_BINS = np.linspace(-1.0, 1.0, 17)
 _EPS = 1e-12
@@ -125,20 +125,21 @@ def closure_geometry(name: str, pts: np.ndarray, frames: tuple[np.ndarray, ...],
     near_plane = sshell & (np.abs(sx3) < 0.7) & (np.abs(sbeta) < np.abs(margin).max() + 0.1)
     r = float(np.median(np.linalg.norm(sp[near_plane] - c, axis=1)))
     beta, x3 = angles(pts)
-    side = (y >= 0.0).astype(np.int64)
     xs = np.where(shell, x3, x)                # the socket wraps round: use the chart there
-    beta_m = np.where(side == 1, np.interp(xs, MARGIN_BINS, profiles[1], 0.0, 0.0),
-                      np.interp(xs, MARGIN_BINS, profiles[0], 0.0, 0.0))
+    # which lid: the side of the foci line, blended across it so that a node on the line
+    # (the back of the socket, where the two linings meet) does not jump between the lids
+    side1 = 1.0 - _fade(0.5 * (y / SIDE_BLEND + 1.0))
+    beta_m = (1.0 - side1) * np.interp(xs, MARGIN_BINS, profiles[0], 0.0, 0.0) + \
+        side1 * np.interp(xs, MARGIN_BINS, profiles[1], 0.0, 0.0)
     past = np.abs(beta) - np.abs(beta_m)
-    same = np.sign(beta) == np.sign(margin[side])
+    same = np.sign(beta) == np.sign(beta_m)
     s = np.where(shell & same, _fade(past / LID_STRETCH), 1.0)
     dist = np.linalg.norm(pts - c, axis=1)
-    # the socket lining behind the margins (within the lid radius of the eye) follows its lid;
-    # any other skin that is not lid shell stays
-    socket = ~shell & (dist < SHELL_START * r) & (np.abs(x3) < 1.2)
-    radial = np.where(shell, _fade((dist - SHELL_START * r) / ((SHELL_REACH - SHELL_START) * r)),
-                      socket.astype(np.float64))
-    phi = -(1.0 + CLOSURE_OVERLAP) * beta_m * s * zone * radial
+    # lid shell and the socket lining behind the margins turn; farther skin (brow, cheek)
+    # takes a share that fades out with the distance from the eye centre
+    radial = _fade((dist - SHELL_START * r) / ((SHELL_REACH - SHELL_START) * r)) * \
+        (np.abs(x3) < 1.2)
+    phi = -beta_m * s * zone * radial
     off = c - pts
     pivot = np.stack([np.einsum("ij,ij->i", off, tu), np.einsum("ij,ij->i", off, tv),
                       np.einsum("ij,ij->i", off, n)], -1)
