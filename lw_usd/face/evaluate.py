@@ -83,17 +83,26 @@ class HeadEvaluator:
         activations : (F, M) float64 in [0, 1], rig order
         jaw : (F,) degrees; neck : (F, 3) degrees; gaze : (F, 2) degrees
         """
-        nets = self.rig.evaluate(activations, jaw, neck, gaze)       # (F, nu, nv, 3)
-        f = nets.shape[0]
+        jaw = np.asarray(jaw, dtype=np.float64).reshape(-1)
+        neck = np.asarray(neck, dtype=np.float64).reshape(-1, 3)
+        gaze = np.asarray(gaze, dtype=np.float64).reshape(-1, 2)
+        if not np.all(np.isfinite(gaze)):
+            raise FaceError(f'"gaze" must be finite (F, 2) degrees, got shape {gaze.shape}')
+        x = self.rig.evaluate_point_major(activations, jaw, neck)   # (n, F * 3), float64
+        f = x.shape[1] // 3
         if self.form == "cage":
-            pts = np.ascontiguousarray(nets.reshape(f, -1, 3), dtype=np.float32)
+            pts = np.empty((f, x.shape[0], 3), np.float32)
+            pts[...] = x.reshape(-1, f, 3).transpose(1, 0, 2)
             nrm = None
         else:
             n = self.tessellation.n_points
             pts = np.empty((f, n, 3), np.float32)
             nrm = np.empty((f, n, 3), np.float32)
-            self.tessellation.evaluate(nets, dtype=np.float32, out=(pts, nrm))
-        ext = _extents(pts)
+            ext = np.empty((f, 2, 3), np.float32)
+            self.tessellation.evaluate_point_major(x, f, (pts, nrm), dtype=np.float32,
+                                                   extent=ext)
+        if nrm is None:
+            ext = _extents(pts)
         return FrameBlock(pts, nrm, ext, self.part_transforms(jaw, neck, gaze))
 
     def part_transforms(self, jaw: np.ndarray, neck: np.ndarray, gaze: np.ndarray) -> dict:

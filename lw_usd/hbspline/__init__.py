@@ -19,6 +19,8 @@ from lw_usd.hbspline.hierarchy import (
     make_hierarchy,
     make_operators,
     push_down,
+    refine_level,
+    spmm,
     surface_frames,
 )
 from lw_usd.hbspline.tessellate import Tessellation, cage_topology, grid_quads, make_tessellation
@@ -46,6 +48,8 @@ __all__ = [
     "make_hierarchy",
     "make_operators",
     "push_down",
+    "refine_level",
+    "spmm",
     "surface_frames",
     "Tessellation",
     "cage_topology",

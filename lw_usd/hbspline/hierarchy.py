@@ -32,6 +32,8 @@ __all__ = [
     "LevelOperators",
     "make_operators",
     "push_down",
+    "refine_level",
+    "spmm",
     "local_frames",
     "surface_frames",
     "frames_from_derivatives",
@@ -258,6 +260,12 @@ class LevelOperators:
     frame_dv: tuple[sp.csr_matrix | None, ...] = field(repr=False)
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
     @property
     def levels(self) -> int:
         return self.surface.levels
@@ -391,7 +399,7 @@ def _point_major(net: np.ndarray, lead: tuple, nf: int, dt: np.dtype) -> np.ndar
     return np.ascontiguousarray(flat.transpose(1, 0, 2), dtype=dt).reshape(flat.shape[1], -1)
 
 
-def _spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+def spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries)."""
     if _matvecs is None:  # pragma: no cover
         out[...] = m @ x
@@ -440,6 +448,14 @@ def _level_plan(ops: LevelOperators, k: int, dt: np.dtype) -> dict:
     plan = {"k": k, "refine": ops.refine[k - 1].astype(dt), "act": act,
             "coarse": (bu.n_cv, bv.n_cv),
             "act3": (act[:, None] * 3 + np.arange(3)).ravel()}
+    # separable form of the refinement for batches: along v, then along u (2.5 + 2.5 weights
+    # per fine CV instead of 6.25 for the tensor product)
+    ru, rv = bu.refinement_matrix(), bv.refinement_matrix()
+    plan["refine_v"] = sp.kron(sp.identity(bu.n_cv, format="csr"), rv, format="csr").astype(dt)
+    plan["refine_u"] = sp.kron(ru, sp.identity(fv.n_cv, format="csr"), format="csr").astype(dt)
+    for name in ("refine_v", "refine_u"):
+        plan[name].eliminate_zeros()
+        plan[name].sort_indices()
     blk_u = _periodic_blocks(bu.refinement_matrix().toarray()) if bu.periodic else None
     blk_v = _periodic_blocks(bv.refinement_matrix().toarray()) if bv.periodic else None
     if blk_u is not None and blk_v is not None:
@@ -519,40 +535,100 @@ def _workspace(ops: LevelOperators, plan: dict, dt: np.dtype) -> dict:
     return ws
 
 
+def refine_level(ops: LevelOperators, k: int, x: np.ndarray, nf: int, *,
+                 out: np.ndarray | None = None, dtype: type | np.dtype = np.float64,
+                 offsets: Sequence[np.ndarray] | None = None,
+                 single_fast: bool = True) -> np.ndarray:
+    """One push-down step: the level-k net from the level-(k-1) net, point-major.
+
+    Parameters
+    ----------
+    x : (n_{k-1}, nf * 3) C-contiguous, ``dtype``   frames side by side (frame f's point i is
+        ``x[i, 3 f : 3 f + 3]``)
+    out : (n_k, nf * 3), optional   where to write the result (else a fresh array)
+    offsets : as in :func:`push_down`
+    single_fast : a single frame of a periodic surface takes the block-window path (faster,
+        different rounding); ``False`` gives every frame the bits of the batched path, whatever
+        the batch (a bake needs that: a frame must not depend on the frames baked with it)
+
+    Returns
+    -------
+    (n_k, nf * 3) ``dtype``: the refined net plus the level-k offsets in the frames of the
+    level-(k-1) surface.
+    """
+    dt = np.dtype(dtype)
+    plan = _plans(ops, dt)[k]
+    return _refine_level(ops, plan, x, nf, dt, offsets, out, single_fast)
+
+
 def _refine_level(ops: LevelOperators, plan: dict, x: np.ndarray, nf: int, dt: np.dtype,
-                  offsets: Sequence[np.ndarray] | None) -> np.ndarray:
+                  offsets: Sequence[np.ndarray] | None, y: np.ndarray | None = None,
+                  single_fast: bool = True) -> np.ndarray:
     """Level-k net ``(n_k, nf * 3)``: refined level k-1 plus the offsets in their frames."""
     k = plan["k"]
     act = plan["act"]
     m = len(act)
-    ws = _workspace(ops, plan, dt)
-    y = np.empty((plan["refine"].shape[0], x.shape[1]), dt)
-    if nf == 1 and "u" in plan:
-        _refine_periodic(x, plan, ws, y)
+    single = nf == 1 and single_fast
+    if y is None:
+        y = np.empty((plan["refine"].shape[0], x.shape[1]), dt)
+    if single and "u" in plan:
+        _refine_periodic(x, plan, _workspace(ops, plan, dt), y)
+    elif single:
+        spmm(plan["refine"], x, y)
     else:
-        _spmm(plan["refine"], x, y)
+        ws = _batch_workspace(ops, plan, dt, nf)
+        spmm(plan["refine_u"], spmm(plan["refine_v"], x, ws["half"]), y)
     if not m:
         return y
-    st = plan["stencil"] if nf == 1 else None
+    if single:
+        ws = _workspace(ops, plan, dt)
+        st = plan["stencil"]
+    else:
+        st = None
     if st is not None:
         nb = ws["nb"]
         np.take(y, st[0], axis=0, out=nb)
         sd = np.matmul(st[1], nb.reshape(len(st[1][0]), -1))
     else:
-        sd = _spmm(plan["deriv"], y, np.empty((2 * m, x.shape[1]), dt))
+        sd = spmm(plan["deriv"], y, ws["sd"]) if not single else \
+            spmm(plan["deriv"], y, np.empty((2 * m, x.shape[1]), dt))
     if offsets is None:
-        o = plan["offsets"]
+        o = plan["offsets"] if nf == 1 else ws["o"]
     else:
         o = np.asarray(offsets[k], dtype=dt).reshape(-1, 3).T
-    if nf > 1:
-        o = np.repeat(o, nf, axis=1)
-    world = _offset_vectors(sd.reshape(2, m * nf, 3), o, ws if nf == 1 else None)
+        if nf > 1:
+            o = np.repeat(o, nf, axis=1)
+    world = _offset_vectors(sd.reshape(2, m * nf, 3), o, ws)
     if nf == 1:
         y.reshape(-1)[plan["act3"]] += world.T.ravel()
     else:
         y3 = y.reshape(-1, nf, 3)
         y3[act] += world.T.reshape(m, nf, 3)
     return y
+
+
+def _batch_workspace(ops: LevelOperators, plan: dict, dt: np.dtype, nf: int) -> dict:
+    """Per-thread scratch arrays of the batched step of one level for ``nf`` frames (a few
+    batch sizes are kept per thread: a bake alternates between its block and a last one)."""
+    key = ("bws", threading.get_ident(), plan["k"], dt.str, nf)
+    ws = ops._cache.get(key)
+    if ws is None:
+        mine = [c for c in list(ops._cache) if c[0] == "bws" and c[1:4] == key[1:4]]
+        for c in mine[: max(0, len(mine) - 3)]:
+            ops._cache.pop(c, None)
+        owners = list(dict.fromkeys(c[1] for c in ops._cache if c[0] == "bws"))
+        if key[1] not in owners and len(owners) >= _MAX_WORKSPACES:
+            for c in [c for c in list(ops._cache) if c[0] == "bws" and c[1] == owners[0]]:
+                ops._cache.pop(c, None)
+        m = len(plan["act"])
+        p = m * nf
+        ws = {name: np.empty(shape, dt) for name, shape in (
+            ("g", (3, 5, p)), ("r", (3, p)), ("coef", (3, p)), ("world", (3, p)),
+            ("sd", (2 * m, nf * 3)), ("half", (plan["refine_v"].shape[0], nf * 3)))}
+        if m:
+            ws["o"] = np.ascontiguousarray(np.repeat(plan["offsets"], nf, axis=1))
+        ops._cache[key] = ws
+    return ws
 
 
 def _refine_periodic(x: np.ndarray, plan: dict, ws: dict, y: np.ndarray) -> None:

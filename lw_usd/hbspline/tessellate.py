@@ -20,7 +20,7 @@ import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis
-from lw_usd.hbspline.hierarchy import HierarchicalSurface
+from lw_usd.hbspline.hierarchy import HierarchicalSurface, spmm
 
 __all__ = ["Tessellation", "make_tessellation", "cage_topology", "grid_quads"]
 
@@ -73,6 +73,12 @@ class Tessellation:
     _patches: tuple[int, int] = field(default=(1, 1), repr=False)
     _periodic: tuple[bool, bool] = field(default=(False, False), repr=False)
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
 
     @property
     def n_points(self) -> int:
@@ -156,13 +162,18 @@ class Tessellation:
         passes. Every intermediate lives in a workspace.
         """
         ws = self._workspace(dtype)
-        nus, nvs = self.shape
         x = np.asarray(net)
         if x.dtype != ws["x"].dtype or not x.flags.c_contiguous:
             ws["x"][...] = x.reshape(ws["x"].shape)
             x = ws["x"]
+        self._tessellate(x.reshape(-1), ws["gather"], ws, normals, dtype, out_p, out_n)
+
+    def _tessellate(self, src: np.ndarray, gather: np.ndarray, ws: dict, normals: bool, dtype,
+                    out_p: np.ndarray, out_n: np.ndarray | None) -> None:
+        """:meth:`_evaluate_one` from the net's values ``src[gather]`` (any layout)."""
+        nus, nvs = self.shape
         xp, z0, zi = ws["xp"], ws["z0"], ws["zi"]
-        np.take(x.reshape(-1), ws["gather"], out=xp.reshape(-1), mode="wrap")
+        np.take(src, gather, out=xp.reshape(-1), mode="clip")
         _run(ws["v0"])
         for c in range(3):
             zi[..., c] = z0[c]
@@ -190,6 +201,104 @@ class Tessellation:
         on = out_n.reshape(nus, nvs, 3)
         for c in range(3):
             np.multiply(n[c], s, out=on[..., c])
+
+    def evaluate_point_major(self, x: np.ndarray, nf: int, out: tuple[np.ndarray, ...], *,
+                             dtype=np.float32, extent: np.ndarray | None = None
+                             ) -> tuple[np.ndarray, ...]:
+        """Points (and unit normals) of ``nf`` nets given point-major, into ``out``.
+
+        ``x (n_cv, nf * 3)`` C-contiguous float: frame ``f``'s control vertex ``i`` is
+        ``x[i, 3 f : 3 f + 3]`` (the muscle rig's layout); ``out`` is ``(points,)`` or
+        ``(points, normals)``, each ``(nf, n, 3)`` C-contiguous of ``dtype``; ``extent``, if
+        given, ``(nf, 2, 3)``, receives each frame's bounds of the points (min, max).
+
+        All frames at once: the separable basis as sparse products on the frames side by side
+        (along v, ``kron(I, B_v)``, then along u, ``kron(B_u, I)``; 13 products per vertex and
+        component for the points and both derivatives at the default density), then the
+        normals, then one transposing copy per output. Each frame's values are independent of
+        the other frames of the batch (sparse products sum per column in a fixed order).
+        """
+        nu, nv = self.net_shape
+        x = np.asarray(x)
+        if x.shape != (nu * nv, nf * 3) or not x.flags.c_contiguous:
+            raise SurfaceError(f"point-major nets must be C-contiguous ({nu * nv}, {nf * 3}), "
+                               f"got {x.shape}")
+        dt = np.dtype(dtype)
+        ops = self._separable(dt)
+        ws = self._batch_workspace(dt, nf)
+        xc = ws["x"]
+        np.copyto(xc, x, casting="unsafe")
+        spmm(ops["v0"], xc, ws["a"])
+        spmm(ops["u0"], ws["a"], ws["p"])
+        n = self.n_points
+        rec = np.dtype((np.void, 3 * dt.itemsize))      # one (x, y, z) as a record
+        _transpose_into(ws["p"], out[0], n, nf, rec)
+        if extent is not None:         # bounds of every frame at once (exact: min and max)
+            extent[:, 0] = _fold(np.minimum, ws["p"], ws["fold"]).reshape(nf, 3)
+            extent[:, 1] = _fold(np.maximum, ws["p"], ws["fold"]).reshape(nf, 3)
+        if len(out) < 2:
+            return out
+        spmm(ops["v1"], xc, ws["d"])
+        su = spmm(ops["u1"], ws["a"], ws["su"]).reshape(n, nf, 3)
+        sv = spmm(ops["u0"], ws["d"], ws["sv"]).reshape(n, nf, 3)
+        nn, t, s = ws["n"], ws["t"], ws["s"]
+        for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
+            np.multiply(su[..., a], sv[..., b], out=nn[..., c])
+            np.multiply(su[..., b], sv[..., a], out=t)
+            np.subtract(nn[..., c], t, out=nn[..., c])
+            if c == 0:
+                np.multiply(nn[..., 0], nn[..., 0], out=s)
+            else:
+                np.multiply(nn[..., c], nn[..., c], out=t)
+                s += t
+        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
+        np.sqrt(s, out=s)
+        np.divide(1.0, s, out=s)
+        nn *= s[..., None]
+        _transpose_into(nn.reshape(n, nf * 3), out[1], n, nf, rec)
+        return out
+
+    def _separable(self, dt: np.dtype) -> dict:
+        """The 1-D bases as sparse operators on point-major nets (cached per dtype)."""
+        key = ("sep", dt.str)
+        ops = self._cache.get(key)
+        if ops is None:
+            nu, nv = self.net_shape
+            nvs = self.shape[1]
+
+            def csr(m):
+                m = sp.csr_matrix(m, dtype=dt)
+                m.eliminate_zeros()
+                m.sort_indices()
+                return m
+
+            eye_u, eye_s = sp.identity(nu, format="csr"), sp.identity(nvs, format="csr")
+            ops = {"v0": csr(sp.kron(eye_u, sp.csr_matrix(self._bv[0]))),
+                   "v1": csr(sp.kron(eye_u, sp.csr_matrix(self._bv[1]))),
+                   "u0": csr(sp.kron(self._bu[0], eye_s)),
+                   "u1": csr(sp.kron(self._bu[1], eye_s))}
+            self._cache[key] = ops
+        return ops
+
+    def _batch_workspace(self, dt: np.dtype, nf: int) -> dict:
+        """Per-thread buffers of :meth:`evaluate_point_major` (two batch sizes kept)."""
+        key = ("bws", threading.get_ident(), dt.str, nf)
+        ws = self._cache.get(key)
+        if ws is None:
+            mine = [k for k in list(self._cache) if k[0] == "bws" and k[1:3] == key[1:3]]
+            for k in mine[: max(0, len(mine) - 1)]:
+                self._cache.pop(k, None)
+            nu, nv = self.net_shape
+            nvs = self.shape[1]
+            n = self.n_points
+            c = nf * 3
+            ws = {"x": np.empty((nu * nv, c), dt), "a": np.empty((nu * nvs, c), dt),
+                  "d": np.empty((nu * nvs, c), dt), "p": np.empty((n, c), dt),
+                  "su": np.empty((n, c), dt), "sv": np.empty((n, c), dt),
+                  "n": np.empty((n, nf, 3), dt), "t": np.empty((n, nf), dt),
+                  "s": np.empty((n, nf), dt), "fold": np.empty(((n + 1) // 2, c), dt)}
+            self._cache[key] = ws
+        return ws
 
     def points(self, net: np.ndarray, *, dtype=np.float64) -> np.ndarray:
         """Surface points ``(..., n, 3)`` of a net ``(..., nu, nv, 3)`` (or flat)."""
@@ -342,6 +451,28 @@ def _u_output(au: _Axis, o: np.ndarray, os_: tuple[int, int], k: int, cols: int,
               r1: int) -> np.ndarray:
     oslab, orow = os_
     return _strided(o, r0 * orow, (k, au.blocks, r1 - r0, cols), (oslab, au.s * orow, orow, 1))
+
+
+def _fold(op: np.ufunc, a: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """``op`` (``np.minimum``/``np.maximum``) over the rows of ``a (m, c)``, by halving: long
+    contiguous passes instead of ``m`` short ones (``tmp``: ``((m + 1) // 2, c)`` scratch)."""
+    cur, m = a, a.shape[0]
+    while m > 1:
+        h = m // 2
+        op(cur[:h], cur[h:2 * h], out=tmp[:h])
+        if m % 2:
+            op(tmp[0], cur[2 * h], out=tmp[0])
+        cur, m = tmp, h
+    return cur[0]
+
+
+def _transpose_into(src: np.ndarray, dst: np.ndarray, n: int, nf: int, rec: np.dtype) -> None:
+    """``dst (nf, n, 3) = src (n, nf * 3)`` regrouped by frame (copying whole 3-vectors)."""
+    d = dst.reshape(nf, n, 3)
+    if d.flags.c_contiguous and d.dtype == src.dtype:
+        d.view(rec).reshape(nf, n)[...] = src.view(rec).reshape(n, nf).T
+    else:
+        d[...] = src.reshape(n, nf, 3).transpose(1, 0, 2)
 
 
 def _run(products: list) -> None:

@@ -16,15 +16,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from lw_usd.errors import MuscleError
-from lw_usd.hbspline import HierarchicalSurface
+from lw_usd.hbspline import HierarchicalSurface, spmm
 from lw_usd.muscles.closure import rotate_entries
 from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, node_parameters
 from lw_usd.muscles.model import Muscle
-
-try:  # scipy's kernel for csr @ dense accumulating into a given output (no temporary)
-    from scipy.sparse._sparsetools import csr_matvecs as _matvecs
-except ImportError:  # pragma: no cover - scipy without the private kernel
-    _matvecs = None
 
 __all__ = [
     "TYPE_III_MAX_STRETCH",
@@ -32,12 +27,12 @@ __all__ = [
     "thickening",
     "combine_displacements",
     "build_level_plan",
+    "subset_plan",
     "level_displacements",
     "interact",
     "plan_workspace",
     "calibrate_level",
     "basis_rows",
-    "spmm",
     "surface_frame",
 ]
 
@@ -69,17 +64,6 @@ def combine_displacements(d: np.ndarray, axis: int = 0) -> np.ndarray:
     length = np.linalg.norm(total, axis=-1)
     scale = np.minimum(largest, length) / np.maximum(length, _TINY)
     return total * scale[..., None]
-
-
-def spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries)."""
-    if _matvecs is None:
-        out[...] = m @ x
-        return out
-    out[...] = 0.0
-    _matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
-             out.ravel())
-    return out
 
 
 def basis_rows(hs: HierarchicalSurface, k: int, uv: np.ndarray, deriv=(0, 0)) -> sp.csr_matrix:
@@ -140,12 +124,8 @@ class LevelPlan:
         return bool(np.any(self.type_iii))
 
     @cached_property
-    def type_iii_f(self) -> np.ndarray:
-        return self.type_iii.astype(np.float64)
-
-    @cached_property
-    def not_iii_f(self) -> np.ndarray:
-        return 1.0 - self.type_iii.astype(np.float64)
+    def type_iii_entries(self) -> np.ndarray:
+        return np.flatnonzero(self.type_iii[:, 0])
 
     @cached_property
     def type_i_bulge(self) -> np.ndarray:
@@ -238,7 +218,7 @@ def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
     nu = len(plan.vertices)
     p, su, sv = spmm(plan.stencil, xk, ws["PD"]).reshape(3, nu, nf, 3)
     n = _cross_into(su, sv, ws["N"])
-    s1, s2, s3, s4 = ws["s1"], ws["s2"], ws["s3"], ws["s4"]
+    s1, s2, s4 = ws["s1"], ws["s2"], ws["s4"]
     ln = _norm(n, s1[:nu])
     np.maximum(ln, _TINY, out=ln)
     n /= ln[..., None]
@@ -273,33 +253,31 @@ def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
     np.take(a * gains[:, None], em, axis=0, out=s2, mode="clip")
     pull *= s2[..., None]
     np.take(n, ev, axis=0, out=normal, mode="clip")
-    # h = normal term: pn for types I/II (kept), bulge (I), |pull| (II)
+    # the displacement is ``out + h n``: ``out`` is the pull (Type III: its tangential part,
+    # stretched back towards the pull's length), ``h`` the normal term: bulge (I), |pull| (II).
+    # Each entry's arithmetic depends only on its own muscle's kind, never on which other
+    # muscles share the plan (so a plan restricted to the active muscles gives the same bits)
     h = s4
+    out[...] = pull
+    h[...] = 0.0
     if plan.has_type_iii:
-        np.einsum("efi,efi->ef", pull, normal, out=s2)          # pn
-        np.multiply(normal, s2[..., None], out=out)
-        np.subtract(pull, out, out=out)                          # tangential part
-        plen = _norm(pull, s1)
-        tlen = _norm(out, s3)
-        np.maximum(tlen, _TINY, out=tlen)
-        np.divide(plen, tlen, out=s3)
-        np.minimum(s3, TYPE_III_MAX_STRETCH, out=s3)
-        s3 *= plan.type_iii_f
-        s3 += plan.not_iii_f                                     # ratio: 1 unless Type III
-        out *= s3[..., None]
-        np.multiply(s2, plan.not_iii_f, out=h)
-    else:
-        out[...] = pull
-        h[...] = 0.0
-        if not pull_only and plan.has_type_ii:
-            _norm(pull, s1)
+        iii = plan.type_iii_entries
+        pi, ni = pull[iii], normal[iii]
+        pn = np.einsum("efi,efi->ef", pi, ni)
+        tang = pi - ni * pn[..., None]
+        plen = np.sqrt(np.einsum("efi,efi->ef", pi, pi))
+        tlen = np.maximum(np.sqrt(np.einsum("efi,efi->ef", tang, tang)), _TINY)
+        ratio = np.minimum(plen / tlen, TYPE_III_MAX_STRETCH)
+        tang *= ratio[..., None]
+        out[iii] = tang
     if not pull_only:
         if plan.has_type_i:
             np.take(thickening(a) * bulge_gains[:, None], em, axis=0, out=s2, mode="clip")
             s2 *= plan.type_i_bulge
             h += s2
         if plan.has_type_ii:
-            np.multiply(s1, plan.type_ii_sign, out=s2)            # s1 holds |pull|
+            _norm(pull, s1)
+            np.multiply(s1, plan.type_ii_sign, out=s2)            # |pull| with the sign
             h += s2
     normal *= h[..., None]
     out += normal
@@ -309,6 +287,46 @@ def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
         theta = a[em_r] * plan.rot_phi
         out[rot] += rotate_entries(su[ev_r], sv[ev_r], axis[em_r], theta, plan.rot_pivot)
     return out
+
+
+def subset_plan(plan: LevelPlan, keep: np.ndarray) -> LevelPlan:
+    """The plan of the muscles ``keep`` ``(Mk,) bool`` of ``plan`` alone (same entry order).
+
+    Every kept entry, vertex row, stencil row and end row is the one of ``plan``, so
+    :func:`level_displacements` and :func:`interact` give the same values for them; the
+    vertices touched only by dropped muscles (inactive ones: they displace nothing) are left
+    out.
+    """
+    keep = np.asarray(keep, dtype=bool)
+    mk = len(plan.muscles)
+    new_index = np.cumsum(keep) - 1
+    sel = keep[plan.ent_muscle]
+    ent_v = plan.ent_vertex[sel]
+    used, starts, inv = np.unique(ent_v, return_index=True, return_inverse=True)
+    nu = len(plan.vertices)
+    rows = np.concatenate([used, nu + used, 2 * nu + used])
+    ends = []
+    mk2 = int(keep.sum())
+    for lev, erows, slots in plan.ends:
+        j, side = slots % mk, slots // mk
+        ok = keep[j]
+        if ok.any():
+            ends.append((lev, erows[np.flatnonzero(ok)], side[ok] * mk2 + new_index[j[ok]]))
+    return LevelPlan(plan.level, plan.muscles[keep], plan.vertices[used],
+                     starts.astype(np.int64), inv.astype(np.int64).ravel(),
+                     new_index[plan.ent_muscle[sel]].astype(np.int64),
+                     plan.w_target[sel], plan.w_axis[sel], plan.w_linear[sel], plan.bulge[sel],
+                     plan.type_i[sel], plan.type_ii_sign[sel], plan.type_iii[sel],
+                     plan.stencil[rows], tuple(ends), plan.target_ratio[keep],
+                     *_subset_rotation(plan, sel))
+
+
+def _subset_rotation(plan: LevelPlan, sel: np.ndarray):
+    """The rotation entries of :func:`subset_plan` (``sel`` the kept entries, in order)."""
+    new_entry = np.cumsum(sel) - 1
+    kept = sel[plan.rot_entries]
+    return (new_entry[plan.rot_entries[kept]].astype(np.int64), plan.rot_phi[kept],
+            plan.rot_pivot[kept])
 
 
 def build_level_plan(hs: HierarchicalSurface, k: int, idx: list[int],

@@ -11,6 +11,13 @@ Per frame (vectorized over a batch of frames, no Python loop over vertices):
    the control vertices;
 3. the finest net is returned (or tessellated).
 
+Nets are point-major, ``(n_k, F * 3)``: the frames of a batch side by side, so every sparse
+product serves the whole batch; the push-down step is :func:`lw_usd.hbspline.refine_level`
+(the hierarchy's own), and a level's muscles are restricted to those active in the batch
+(:func:`lw_usd.muscles.contract.subset_plan`; a muscle at rest displaces nothing). Every frame
+takes the same arithmetic whatever the batch, so a frame's values never depend on the frames
+evaluated with it.
+
 Interaction (paper §2.3.3): at a vertex with per-muscle displacements ``d_m`` the result has the
 direction of ``sum d_m`` and the length ``min(max |d_m|, |sum d_m|)``.
 
@@ -34,7 +41,7 @@ import scipy.sparse as sp
 
 from lw_usd import errors
 from lw_usd.errors import MuscleError, SurfaceError
-from lw_usd.hbspline import HierarchicalSurface, LevelOperators, make_operators
+from lw_usd.hbspline import HierarchicalSurface, LevelOperators, make_operators, refine_level
 from lw_usd.muscles.bones import Bones
 from lw_usd.muscles.contract import (
     LevelPlan,
@@ -44,8 +51,7 @@ from lw_usd.muscles.contract import (
     interact,
     level_displacements,
     plan_workspace,
-    spmm,
-    surface_frame,
+    subset_plan,
 )
 from lw_usd.muscles.fields import MuscleField, make_field
 from lw_usd.muscles.model import Muscle
@@ -59,6 +65,7 @@ __all__ = [
 
 
 _CACHE_LOCK = threading.Lock()
+_MAX_SUBPLANS = 32            # cached plans of subsets of a level's muscles (active sets)
 
 
 class MuscleWarning(errors.LangwidereWarning):
@@ -94,6 +101,12 @@ class MuscleRig:
     weights: tuple[sp.csr_matrix, ...] = field(repr=False)
     _plans: tuple[LevelPlan | None, ...] = field(repr=False)
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
 
     # ----------------------------------------------------------------- inputs
     def activation_matrix(self, values: Mapping[str, object], frames: int | None = None
@@ -255,31 +268,54 @@ class MuscleRig:
         row = self.weights[k].getrow(j)
         return k, row.indices.astype(np.int64), row.data.copy()
 
+    def evaluate_point_major(self, activations: np.ndarray, jaw: np.ndarray,
+                             neck: np.ndarray) -> np.ndarray:
+        """The finest nets of a batch, point-major: ``(n, F * 3)`` float64, cm.
+
+        Frame ``f``'s control vertex ``i`` (row-major on the finest grid) is
+        ``x[i, 3 f : 3 f + 3]``. ``activations (F, M)`` in rig order (clamped to [0, 1] with a
+        :class:`MuscleWarning`), ``jaw (F,)`` and ``neck (F, 3)`` degrees. The result is a
+        per-thread workspace, overwritten by the next call on this thread: this is the
+        bake's path (:meth:`evaluate` gives the same values, as fresh arrays).
+        """
+        act, _ = self._activations(activations)
+        base = self.pose(np.asarray(jaw, dtype=np.float64).reshape(-1),
+                         np.asarray(neck, dtype=np.float64).reshape(-1, 3))
+        nf = max(len(base), len(act))
+        if len(base) not in (1, nf) or len(act) not in (1, nf):
+            raise MuscleError(f"activations ({len(act)} frames) and pose ({len(base)} frames) "
+                              "disagree")
+        return self._push(np.broadcast_to(base, (nf, *base.shape[1:])),
+                          np.broadcast_to(act, (nf, act.shape[1])))[-1]
+
     # ----------------------------------------------------------------- internals
     def _workspace(self, nf: int) -> dict:
-        """Buffers for a batch of ``nf`` frames, one set per thread (reused, never grown)."""
+        """Buffers for a batch of ``nf`` frames, per thread (reused; two batch sizes are kept
+        per thread, as a bake alternates between its block and a shorter last one)."""
         key = (threading.get_ident(), nf)
         ws = self._cache.get(key)
         if ws is None:
             hs = self.surface
-            ops = self.operators
             ws = {"X": [np.empty((hs.grid_shape(k)[0] * hs.grid_shape(k)[1], nf * 3))
                         for k in range(hs.levels)]}
-            for k in range(1, hs.levels):
-                na = len(ops.active[k])
-                if na:
-                    ws[("su", k)] = np.empty((na, nf * 3))
-                    ws[("sv", k)] = np.empty((na, nf * 3))
             for p in self._plans:
                 if p is not None:
                     ws[("plan", p.level)] = plan_workspace(p, nf)
             with _CACHE_LOCK:
-                for old in [c for c in self._cache if c[0] == key[0]]:
-                    del self._cache[old]          # one batch size per thread
+                mine = [c for c in self._cache if isinstance(c[0], int) and c[0] == key[0]]
+                for old in mine[: max(0, len(mine) - 1)]:
+                    del self._cache[old]
                 self._cache[key] = ws
         return ws
 
-    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool):
+    def _push(self, base: np.ndarray, act: np.ndarray) -> list[np.ndarray]:
+        """Every level's net of a batch, point-major ``(n_k, F * 3)`` (workspace arrays).
+
+        Level 0 is posed, then each level is refined with its offsets
+        (:func:`lw_usd.hbspline.refine_level`, the push-down of the hierarchy itself) and
+        moved by its muscles. Every frame takes the batched arithmetic, so a frame's values do
+        not depend on the frames evaluated with it.
+        """
         hs = self.surface
         ops = self.operators
         nf = base.shape[0]
@@ -289,17 +325,14 @@ class MuscleRig:
         xs[0].reshape(n0, nf, 3)[...] = base.reshape(nf, n0, 3).transpose(1, 0, 2)
         self._apply_muscles(0, xs, act, ws)
         for k in range(1, hs.levels):
-            spmm(ops.refine[k - 1], xs[k - 1], xs[k])
-            act_k = ops.active[k]
-            if len(act_k):
-                su = spmm(ops.frame_du[k], xs[k - 1], ws[("su", k)]).reshape(-1, nf, 3)
-                sv = spmm(ops.frame_dv[k], xs[k - 1], ws[("sv", k)]).reshape(-1, nf, 3)
-                o = ops.offsets[k]
-                tu, tv, nn = surface_frame(su, sv)
-                world = (tu * o[:, None, 0:1] + tv * o[:, None, 1:2] + nn * o[:, None, 2:3])
-                xk = xs[k].reshape(-1, nf, 3)
-                xk[act_k] += world
+            refine_level(ops, k, xs[k - 1], nf, out=xs[k], single_fast=False)
             self._apply_muscles(k, xs, act, ws)
+        return xs
+
+    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool):
+        hs = self.surface
+        nf = base.shape[0]
+        xs = self._push(base, act)
         levels = range(hs.levels) if all_levels else [hs.levels - 1]
         res = []
         for k in levels:
@@ -310,13 +343,42 @@ class MuscleRig:
             res.append(dst)
         return res if all_levels else res[0]
 
+    def _level_plan(self, k: int, on: np.ndarray, nf: int, ws: dict | None):
+        """The plan of level k restricted to the muscles ``on`` and its buffers."""
+        plan = self._plans[k]
+        if on.all():
+            return plan, (plan_workspace(plan, nf) if ws is None else ws[("plan", k)])
+        tag = ("sub", k, on.tobytes())
+        sub = self._cache.get(tag)
+        if sub is None:
+            with _CACHE_LOCK:
+                subs = [c for c in self._cache if c[0] == "sub"]
+                if len(subs) >= _MAX_SUBPLANS:
+                    for c in subs:
+                        del self._cache[c]
+                sub = self._cache[tag] = subset_plan(plan, on)
+        if ws is None:
+            return sub, plan_workspace(sub, nf)
+        pws = ws.get(tag)
+        if pws is None:
+            subs = [c for c in ws if c[0] == "sub"]
+            if len(subs) >= _MAX_SUBPLANS:
+                for c in subs:
+                    del ws[c]
+            pws = ws[tag] = plan_workspace(sub, nf)
+        return sub, pws
+
     def _apply_muscles(self, k: int, xs, act: np.ndarray, ws: dict | None) -> None:
         plan = self._plans[k]
-        if plan is None or not np.any(act[:, plan.muscles]):
+        if plan is None:
+            return
+        a = act[:, plan.muscles]
+        on = a.any(axis=0)                  # inactive muscles displace nothing: left out
+        if not on.any():
             return
         nf = act.shape[0]
-        pws = plan_workspace(plan, nf) if ws is None else ws[("plan", k)]
-        a = act[:, plan.muscles].T                                  # (Mk, F)
+        plan, pws = self._level_plan(k, on, nf, ws)
+        a = a[:, on].T                                              # (Mk, F)
         d = level_displacements(plan, xs, a, self.gains[plan.muscles],
                                 self.bulge_gains[plan.muscles], pws, nf)
         xk = xs[k].reshape(-1, nf, 3)
