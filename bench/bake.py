@@ -8,7 +8,9 @@ In one run:
 - bake the 2400 frames with 2 workers -> ``workers2_speedup``;
 - with ``--memory``, the peak RSS of ``lw bake`` subprocesses for 1,000 and 10,000 frames
   (``--memory-samples`` vertices per patch, default 8).
-Last line: one JSON object.
+Also the CPU time of this process for the 240-frame bake and the floor (``*_cpu_*``: less
+disturbed by other work on a shared machine than wall time) and the 1-minute load average at
+the start. Last line: one JSON object.
 
     python bench/bake.py [--json-out bench/results/bake.json] [--memory]
 """
@@ -16,6 +18,7 @@ Last line: one JSON object.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -47,13 +50,18 @@ def _inputs(folder: Path, seconds: float, samples: int | None = None):
     return folder / "head.usda", folder / f"anim_{int(seconds)}.usda"
 
 
-def _bake(head, anim, out, *extra) -> float:
+def _bake(head, anim, out, *extra, cpu: list | None = None) -> float:
+    """Wall seconds of one in-process bake (``cpu``: gets this process's CPU seconds)."""
     from pipeline import bake
 
     args = bake._parser().parse_args([str(head), str(anim), "-o", str(out), "--quiet", *extra])
+    c = time.process_time()
     t = time.perf_counter()
     bake.run_bake(args)
-    return time.perf_counter() - t
+    dt = time.perf_counter() - t
+    if cpu is not None:
+        cpu.append(time.process_time() - c)
+    return dt
 
 
 def _floor(head, anim, folder: Path, first: int, last: int) -> float:
@@ -70,9 +78,15 @@ def _floor(head, anim, folder: Path, first: int, last: int) -> float:
                      np.concatenate([b.extent for b in blocks]),
                      {k: np.concatenate([b.transforms[k] for b in blocks])
                       for k in blocks[0].transforms})
+    c = time.process_time()
     t = time.perf_counter()
     write_floor_layer(folder / "floor.usdc", data)
-    return time.perf_counter() - t
+    dt = time.perf_counter() - t
+    _FLOOR_CPU.append(time.process_time() - c)
+    return dt
+
+
+_FLOOR_CPU: list = []
 
 
 def _peak_rss_mb(cmd: list[str]) -> float:
@@ -96,7 +110,9 @@ def main(argv=None) -> int:
         head, anim10 = _inputs(folder, 10.0)        # 241 frames
         _, anim100 = _inputs(folder, 100.0)         # 2401 frames
         _bake(head, anim10, folder / "warm.usd", "--frames", "0:23")       # imports, caches
-        t240 = _bake(head, anim10, folder / "s240.usd", "--frames", "0:239")
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+        cpu240: list = []
+        t240 = _bake(head, anim10, folder / "s240.usd", "--frames", "0:239", cpu=cpu240)
         floor = _floor(head, anim10, folder, 0, 239)
         t2400 = _bake(head, anim100, folder / "s2400.usd", "--frames", "0:2399")
         t2400w = _bake(head, anim100, folder / "s2400w.usd", "--frames", "0:2399",
@@ -111,6 +127,12 @@ def main(argv=None) -> int:
             "scaling_2400_over_240": round(t2400 / t240, 2),
             "workers2_speedup": round(t2400 / t2400w, 2),
             "shot_240_mb": round(size / 2**20, 1),
+            # CPU seconds of this process, all its threads (the machine is shared: CPU time is
+            # less disturbed by other work than wall time)
+            "bake_cpu_ms_per_frame": round(cpu240[0] / 240 * 1e3, 3),
+            "floor_cpu_ms_per_frame": round(_FLOOR_CPU[-1] / 240 * 1e3, 3),
+            "ratio_cpu": round(cpu240[0] / _FLOOR_CPU[-1], 3),
+            "loadavg_1min_at_start": None if load is None else round(load, 2),
         }
         if args.memory:
             small_head, _ = _inputs(folder, 1.0, samples=args.memory_samples)

@@ -88,35 +88,59 @@ def _compose(head: str, anims):
 
 
 _JOB_CACHE: dict = {}
+_EVALUATORS: dict = {}        # (head digest, form, samples) -> HeadEvaluator, most recent last
+_MAX_EVALUATORS = 2
 
 
-def _job(spec: BakeSpec, stage=None):
-    """Per-process cache of (evaluator, animation arrays) for a spec (``stage``: the composed
-    stage when the caller already has it)."""
+def _evaluator(head, form: str, samples: int | None):
+    """The head's evaluator, reused while the same head (by content) is baked again in this
+    process: a worker or a session baking many shots of one character builds it once."""
+    import pickle
+
+    from lw_usd.face.evaluate import make_head_evaluator
+
+    key = (hashlib.sha256(pickle.dumps(head, protocol=5)).hexdigest(), form, samples)
+    ev = _EVALUATORS.pop(key, None)
+    if ev is None:
+        ev = make_head_evaluator(head, form=form, samples_per_patch=samples)
+    _EVALUATORS[key] = ev
+    while len(_EVALUATORS) > _MAX_EVALUATORS:
+        _EVALUATORS.pop(next(iter(_EVALUATORS)))
+    return ev
+
+
+def _job(spec: BakeSpec, stage=None, head=None):
+    """Per-process cache of (evaluator, frames, activations, animation arrays) for a spec
+    (``stage``, ``head``: the composed stage and its head when the caller already has them)."""
     job = _JOB_CACHE.get(spec.key)
     if job is None:
         import numpy as np
 
-        from lw_usd.face.evaluate import make_head_evaluator
         from lw_usd.usd import read_animation, read_head
 
         stage = _compose(spec.head, spec.anims) if stage is None else stage
-        head = read_head(stage)
+        head = read_head(stage) if head is None else head
         frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
         anim = read_animation(stage, None, frames)
-        ev = make_head_evaluator(head, form=spec.form, samples_per_patch=spec.samples)
+        ev = _evaluator(head, spec.form, spec.samples)
         acts = ev.activation_matrix(anim["muscles"], len(frames))
         job = (ev, frames, acts, anim)
-        _JOB_CACHE.clear()
-        _JOB_CACHE[spec.key] = job
+        _install_job(spec.key, job)
     return job
 
 
-BLOCK = 16
+def _install_job(key: str, job) -> None:
+    """Make ``job`` this process's job for ``key`` (also a process pool's initializer: the
+    parent ships its evaluator and arrays, so a worker rebuilds nothing)."""
+    _JOB_CACHE.clear()
+    _JOB_CACHE[key] = job
+
+
+BLOCK = 12
 
 
 def compute_chunk(spec: BakeSpec, a: int, b: int, progress=None):
-    """Frames ``a..b`` as a stream of :class:`~lw_usd.usd.shot_io.ChunkData` blocks of
+    """Frames ``a..b`` as a stream of :class:`~lw_usd.usd.shot_io.ChunkData` blocks of at most
     :data:`BLOCK` frames (memory stays bounded however long the chunk)."""
     from lw_usd.usd.shot_io import ChunkData
 
@@ -170,8 +194,14 @@ def _dask_client(address: str):
         raise UsageError(f"--scheduler: cannot reach {address!r}: {exc}") from None
 
 
-def _executor(args, n_jobs: int, client=None):
-    """A function ``run(fn, jobs) -> iterator of results in completion order``."""
+def _executor(args, n_jobs: int, client=None, make_job=None):
+    """A function ``run(fn, jobs) -> iterator of results in completion order``.
+
+    ``make_job() -> (key, job)``, for local runs: computes this process's job (and, with
+    ``--workers``, the job handed to every pool process, which then rebuilds nothing); with a
+    pool it is called after the pool processes were started, so their start-up (imports)
+    overlaps this process reading the animation and building the evaluator.
+    """
     if client is not None:
         from dask.distributed import as_completed
 
@@ -181,22 +211,70 @@ def _executor(args, n_jobs: int, client=None):
                 yield fut.result()
         return run
     if args.workers > 1 and n_jobs > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from collections import deque
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
         from multiprocessing import get_context
 
         def run(fn, jobs):
+            # ``--workers N``: this process (warm: evaluator built, memory touched) takes
+            # chunks from the front, N - 1 pool processes from the back, each kept one chunk
+            # ahead so none waits for this process to hand out work
             ctx = get_context("spawn" if sys.platform == "darwin" else "forkserver")
-            with ProcessPoolExecutor(max_workers=min(args.workers, n_jobs),
-                                     mp_context=ctx) as pool:
-                futures = [pool.submit(fn, *j) for j in jobs]
-                for fut in as_completed(futures):
-                    yield fut.result()
+            todo = deque(jobs)
+            n_pool = min(args.workers - 1, len(todo) - 1)
+            inbox = ctx.Queue() if make_job is not None else None
+            init = {} if inbox is None else {"initializer": _receive_job, "initargs": (inbox,)}
+            with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx, **init) as pool:
+                pending: set = set()
+
+                def top_up():
+                    while todo and len(pending) < 2 * n_pool:
+                        pending.add(pool.submit(fn, *todo.pop()))
+
+                def finished(block: bool):
+                    if not pending:
+                        return []
+                    done, _ = wait(pending, timeout=None if block else 0,
+                                   return_when=FIRST_COMPLETED)
+                    pending.difference_update(done)
+                    return [f.result() for f in done]
+
+                top_up()                           # the pool processes start now
+                try:
+                    if inbox is not None:
+                        job = None
+                        try:
+                            job = make_job()
+                        finally:                   # None: a worker builds its own job
+                            for _ in range(n_pool):
+                                inbox.put(job)
+                    while todo:
+                        yield fn(*todo.popleft())
+                        yield from finished(False)
+                        top_up()
+                    while pending:
+                        yield from finished(True)
+                except BaseException:
+                    for f in pending:              # do not wait for chunks nobody will use
+                        f.cancel()
+                    raise
+            if inbox is not None:
+                inbox.close()
         return run
 
     def run(fn, jobs):
+        if make_job is not None:
+            make_job()
         for j in jobs:
             yield fn(*j)
     return run
+
+
+def _receive_job(inbox) -> None:
+    """Pool initializer: wait for the parent's job (see :func:`_executor`)."""
+    job = inbox.get()
+    if job is not None:
+        _install_job(*job)
 
 
 def run_bake(args) -> dict:
@@ -248,7 +326,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     reused = 0
     inline = len(chunks) == 1
     if inline:
-        _job(spec, stage)                 # this process evaluates: reuse the composed stage
+        _job(spec, stage, head)           # this process evaluates: reuse the composed stage
         data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
     else:
@@ -260,7 +338,11 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
                 progress.update(b - a + 1)
             else:
                 todo.append((spec, a, b))
-        run = _executor(args, len(todo), client)
+        make_job = None
+        if client is None and todo:       # this process or its pool evaluates: reuse the stage
+            def make_job():
+                return key, _job(spec, stage, head)
+        run = _executor(args, len(todo), client, make_job)
         for path in run(bake_chunk, todo):
             name = Path(path).stem.split("_")
             progress.update(int(name[2]) - int(name[1]) + 1)
@@ -273,10 +355,11 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     import numpy as np
 
     # the workers evaluated the chunks; the parent needs the evaluator only for a cage
-    topology = _job(spec, stage)[0].cage_topology() if args.form == "cage" else None
+    topology = _job(spec, stage, head)[0].cage_topology() if args.form == "cage" else None
     write_shot(out, sublayers=[*args.anims, args.head],
                frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
-               chunks=chunk_files, inline=data, topology=topology,
+               chunks=chunk_files, chunk_starts=[float(a) for a, _ in chunks] if chunk_files
+               else None, inline=data, topology=topology,
                provenance={"bakeKey": key, "form": args.form},
                xform_prims=[p.name for p in head.parts])
     dt = time.perf_counter() - t0

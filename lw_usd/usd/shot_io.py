@@ -145,6 +145,7 @@ def read_chunk_key(path: str | os.PathLike, *, head_prim: str = "/Head", skin: s
 
 def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike],
                frames: np.ndarray, fps: float, chunks: Sequence[str | os.PathLike] = (),
+               chunk_starts: Sequence[float] | None = None,
                inline: ChunkData | Iterable[ChunkData] | None = None,
                head_prim: str = "/Head", skin: str = "Skin",
                topology: Mapping[str, np.ndarray] | None = None,
@@ -158,6 +159,8 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         to the shot's folder where possible
     frames : (F,) the frame range's time codes (start and end become the stage's range)
     chunks : chunk files in frame order, stitched with value clips (when ``inline`` is None)
+    chunk_starts : the first frame of each chunk, when the caller knows them (else each chunk
+        file is opened to read it)
     inline : the time samples, authored in the root layer itself (single-chunk bakes)
     topology : optional default-value overrides of the skin for the cage form
         (``faceVertexCounts``, ``faceVertexIndices``, ``st``, neutral ``points``); normals
@@ -234,10 +237,16 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     if not chunks:
         raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
     chunk_rel = [rel(c) for c in chunks]
-    starts = []
-    for c in chunks:
-        info = dict(Sdf.Layer.OpenAsAnonymous(os.fspath(c)).customLayerData).get(CHUNK_KEY)
-        starts.append(float(info["start"]))
+    if chunk_starts is not None:
+        if len(chunk_starts) != len(chunks):
+            raise OutputError(f"@{target}@: {len(chunks)} chunks but {len(chunk_starts)} "
+                              "chunk starts")
+        starts = [float(a) for a in chunk_starts]
+    else:
+        starts = []
+        for c in chunks:
+            info = dict(Sdf.Layer.OpenAsAnonymous(os.fspath(c)).customLayerData).get(CHUNK_KEY)
+            starts.append(float(info["start"]))
     manifest_path = Path(os.fspath(chunks[0])).absolute().with_name("manifest.usda")
     clip_layers = [Sdf.Layer.OpenAsAnonymous(os.fspath(c)) for c in chunks[:1]]
     manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, Sdf.Path(head_prim))
@@ -275,13 +284,16 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     from lw_usd.errors import FileNotFound
     from lw_usd.usd.stage_io import open_stage
 
+    opened = []              # kept open until the stage is composed: each file is parsed once
     for p in paths:
-        open_stage(p)        # one clear error per bad input, naming the file
+        opened.append(open_stage(p))   # one clear error per bad input, naming the file
         if not Path(os.fspath(p)).exists():  # pragma: no cover - open_stage raised
             raise FileNotFound(f"@{p}@: no such file")
     layer = Sdf.Layer.CreateAnonymous(".usda")
     layer.subLayerPaths = [os.fspath(Path(os.fspath(p)).absolute()) for p in paths]
-    return open_stage(Usd.Stage.Open(layer))
+    stage = open_stage(Usd.Stage.Open(layer))
+    del opened
+    return stage
 
 
 class ShotGeometry:

@@ -187,3 +187,35 @@ def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "f.###.png"),
                  "--frames", "1,3", "--size", "32x32"]) == 0
     assert (tmp_path / "f.001.png").is_file() and (tmp_path / "f.003.png").is_file()
+
+
+def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
+    """The pool takes chunks from the back, this process from the front: a bake stopped with
+    some chunks done by either resumes to the same bytes."""
+    head, anim = small_shot_inputs
+    (tmp_path / "ref").mkdir()
+    (tmp_path / "run").mkdir()
+    _bake(head, anim, tmp_path / "ref" / "shot.usd", "--chunk", "1")
+    _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "2")
+    chunks = sorted((tmp_path / "run" / "shot.chunks").glob("chunk_*.usdc"))
+    for p in (chunks[0], chunks[-1], chunks[3]):   # made by this process, by the pool, either
+        p.unlink()
+    _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "3")
+    assert _tree_bytes(tmp_path / "ref") == _tree_bytes(tmp_path / "run")
+
+
+def test_a_failing_parent_job_does_not_hang_the_pool(small_shot_inputs, tmp_path, monkeypatch):
+    """If this process cannot build the job it hands the pool, the workers are released (they
+    build their own) and the error reaches the caller."""
+    from pipeline import bake
+
+    head, anim = small_shot_inputs
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no job here")
+
+    monkeypatch.setattr(bake, "_job", broken)
+    args = bake._parser().parse_args([str(head), str(anim), "-o", str(tmp_path / "s.usd"),
+                                      "--chunk", "2", "--workers", "2", "--quiet"])
+    with pytest.raises(RuntimeError, match="no job here"):
+        bake.run_bake(args)
