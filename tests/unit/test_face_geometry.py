@@ -362,3 +362,11 @@ def test_variants_do_not_self_intersect(variants):
     for v in variants.values():
         _, pts, _ = skin(v.surface)
         assert self_intersections(pts) == 0, v.name
+
+
+@pytest.mark.parametrize("years", [6.0, 85.0])
+def test_aged_heads_do_not_self_intersect(head, years):
+    from lw_usd.face.aging import age_head
+
+    _, pts, _ = skin(age_head(head, years).surface)
+    assert self_intersections(pts) == 0
