@@ -267,6 +267,11 @@ def read_animation(stage: PathOrStage, head_prim: str | Sdf.Path | None = None,
     authored asset path, "offset": seconds where the file starts (startTime / fps -
     mediaOffset), "prim": path}``.
 
+    An attribute whose value comes from plain time samples in one layer, at identity offset
+    and without value clips, is read from that layer in one call (frames between samples
+    still ask the stage); anything else asks the composed stage at every frame. Both give
+    the same bits.
+
     Raises
     ------
     FileNotFound, NotUsdFile, CompositionError, MissingPrim, WrongType, NonFiniteValue
@@ -280,9 +285,10 @@ def read_animation(stage: PathOrStage, head_prim: str | Sdf.Path | None = None,
         attrs += [m.GetAttribute(ACTIVATION) for m in muscles.values()]
         times = _frames(stage, frames, [a for a in attrs if a])
         out = {"fps": float(stage.GetTimeCodesPerSecond()), "frames": times}
+        fast = not _has_clips([head, *muscles.values()])
         for key, (attr_name, shape) in POSE_ATTRIBUTES.items():
-            out[key] = _read_series(stage, head, attr_name, times, shape)
-        out["muscles"] = {name: _read_series(stage, prim, ACTIVATION, times, ())
+            out[key] = _read_series(stage, head, attr_name, times, shape, fast)
+        out["muscles"] = {name: _read_series(stage, prim, ACTIVATION, times, (), fast)
                           for name, prim in muscles.items()}
         out["audio"] = _read_audio(stage, head)
     return out
@@ -358,19 +364,115 @@ def _frames(stage: Usd.Stage, frames, attrs: list[Usd.Attribute]) -> np.ndarray:
 
 
 def _read_series(stage: Usd.Stage, prim: Usd.Prim, name: str, times: np.ndarray,
-                 shape: tuple) -> np.ndarray:
+                 shape: tuple, fast: bool = True) -> np.ndarray:
+    """``name`` of ``prim`` at ``times``, ``(F, *shape) float64``; ``fast``: the layer fast
+    path may answer (see :func:`_layer_samples`), else every frame asks the stage."""
     attr = prim.GetAttribute(name)
     first = Usd.TimeCode(float(times[0])) if len(times) else Usd.TimeCode.Default()
     value = value_or_raise(read_attr(Context(stage, first), prim, name))
     if not (attr and attr.HasAuthoredValue()):
         return np.broadcast_to(np.asarray(value, np.float64), (len(times), *shape)).copy()
-    query = Usd.AttributeQuery(attr)
-    values = [query.Get(Usd.TimeCode(float(t))) for t in times]
-    out = np.array(values, np.float64).reshape(len(times), *shape)
+    out = _layer_samples(attr, times, shape) if fast else None
+    if out is None or (len(times) and not np.array_equal(
+            out[0], np.asarray(value, np.float64).reshape(shape))):
+        out = _composed_samples(attr, times, shape)
     finite = np.all(np.isfinite(out.reshape(len(times), -1)), axis=1)
     if not finite.all():
         i = int(np.flatnonzero(~finite)[0])
         ctx = Context(stage)
         raise NonFiniteValue(f"{ctx.at(attr, name)}: expected finite values, got "
                              f"{out[i].tolist()} at time {times[i]:g}")
+    return out
+
+
+def _composed_samples(attr: Usd.Attribute, times: np.ndarray, shape: tuple,
+                      out: np.ndarray | None = None, which: np.ndarray | None = None
+                      ) -> np.ndarray:
+    """``attr``'s composed values at ``times`` (rows ``which`` of ``out`` only, when given):
+    the exact path, one ``UsdAttributeQuery.Get`` per time."""
+    query = Usd.AttributeQuery(attr)
+    if out is None:
+        values = [query.Get(t) for t in times.tolist()]
+        return np.array(values, np.float64).reshape(len(times), *shape)
+    for i in which.tolist():
+        out[i] = query.Get(float(times[i]))
+    return out
+
+
+#: Python types of the stored values the layer fast path reads, per shape
+_PLAIN = {(): float, (2,): Gf.Vec2f, (3,): Gf.Vec3f}
+#: the fast path reads every stored sample (~0.3-1 us each) where the composed path queries
+#: each frame (~2 us): it pays when the frames are at least this share of the samples
+_FAST_MIN_SHARE = 0.25
+
+
+def _has_clips(prims: list[Usd.Prim]) -> bool:
+    """Whether value clips are authored on any of ``prims`` or their ancestors (clips can
+    take over an attribute's value at some times: the fast path then stays off)."""
+    seen: set = set()
+    for prim in prims:
+        while prim and not prim.IsPseudoRoot() and prim.GetPath() not in seen:
+            seen.add(prim.GetPath())
+            if prim.HasAuthoredMetadata("clips") or prim.HasAuthoredMetadata("clipSets"):
+                return True
+            prim = prim.GetParent()
+    return False
+
+
+def _value_spec(attr: Usd.Attribute) -> Sdf.AttributeSpec | None:
+    """The one spec whose plain time samples are ``attr``'s value at every time, or None.
+
+    Only when value resolution takes time samples (not a default, block, spline or value
+    clip), from the strongest spec with a value opinion, with no time mapping to the stage
+    (identity layer offset), of the attribute's composed type."""
+    if attr.GetResolveInfo().GetSource() != Usd.ResolveInfoSourceTimeSamples:
+        return None
+    for spec, offset in attr.GetPropertyStackWithLayerOffsets():
+        if not (spec.HasInfo("timeSamples") or spec.HasInfo("default")
+                or spec.HasInfo("spline")):
+            continue  # no value opinion here: a weaker spec decides
+        ok = (spec.HasInfo("timeSamples") and offset.IsIdentity()
+              and spec.layer.GetNumTimeSamplesForPath(spec.path) > 0
+              and spec.typeName == attr.GetTypeName())
+        return spec if ok else None
+    return None
+
+
+def _layer_samples(attr: Usd.Attribute, times: np.ndarray, shape: tuple) -> np.ndarray | None:
+    """Fast path of :func:`_composed_samples`, bitwise equal to it, or None when it does not
+    apply (see :func:`_value_spec`).
+
+    At a time that has a sample the composed value is that stored sample; before the first
+    and after the last sample it is held at the first and the last. Only times between two
+    samples (interpolated under the stage's interpolation type) go through the composed
+    stage."""
+    spec = _value_spec(attr)
+    kind = _PLAIN.get(shape)
+    if spec is None or kind is None:
+        return None
+    layer, path = spec.layer, spec.path
+    if _FAST_MIN_SHARE * layer.GetNumTimeSamplesForPath(path) > len(times):
+        return None  # a few frames of a long animation: the per-frame queries are cheaper
+    if shape == ():
+        samples = spec.GetInfo("timeSamples")             # {time: float}, in one call
+        stored, values = list(samples), list(samples.values())
+    else:
+        stored = layer.ListTimeSamplesForPath(path)
+        query = layer.QueryTimeSample
+        values = [query(path, t) for t in stored]
+    if set(map(type, values)) != {kind}:   # blocks, other types: the exact path
+        return None
+    keys = np.array(stored, np.float64)
+    if not np.all(keys[1:] > keys[:-1]):  # pragma: no cover - Sdf keeps samples sorted
+        return None
+    n = len(times)
+    idx = np.minimum(np.searchsorted(keys, times), len(keys) - 1)
+    hit = keys[idx] == times
+    row = np.where(hit, idx, np.where(times < keys[0], 0, len(keys) - 1))
+    use = hit | (times < keys[0]) | (times > keys[-1])   # a sample, or held at an end
+    table = np.array(values, np.float64).reshape(len(keys), *shape)
+    out = np.empty((n, *shape), np.float64)
+    out[use] = table[row[use]]
+    if not use.all():
+        _composed_samples(attr, times, shape, out, np.flatnonzero(~use))
     return out
