@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdMedia
 
-from lw_usd.errors import AnimationError, FaceError, MissingPrim, NonFiniteValue
+from lw_usd.errors import AnimationError, FaceError, MissingAttribute, MissingPrim, NonFiniteValue
 from lw_usd.usd.attrs import Context, read_attr, value_or_raise
 from lw_usd.usd.head_read import find_heads
 from lw_usd.usd.head_write import MUSCLES_NAME
@@ -376,6 +376,11 @@ def _read_series(stage: Usd.Stage, prim: Usd.Prim, name: str, times: np.ndarray,
     if out is None or (len(times) and not np.array_equal(
             out[0], np.asarray(value, np.float64).reshape(shape))):
         out = _composed_samples(attr, times, shape)
+    if out.dtype == object:                   # a value block: no value at some times
+        i = next(j for j, x in enumerate(out) if x is None)
+        raise MissingAttribute(f"{Context(stage).at(attr, name)}: has no value at time "
+                               f"{times[i]:g} (blocked); block the whole attribute or "
+                               "author a value there")
     finite = np.all(np.isfinite(out.reshape(len(times), -1)), axis=1)
     if not finite.all():
         i = int(np.flatnonzero(~finite)[0])
@@ -393,6 +398,8 @@ def _composed_samples(attr: Usd.Attribute, times: np.ndarray, shape: tuple,
     query = Usd.AttributeQuery(attr)
     if out is None:
         values = [query.Get(t) for t in times.tolist()]
+        if any(v is None for v in values):     # blocked at some times: the caller says where
+            return np.array(values, dtype=object)
         return np.array(values, np.float64).reshape(len(times), *shape)
     for i in which.tolist():
         out[i] = query.Get(float(times[i]))

@@ -243,3 +243,22 @@ def test_non_finite_sample_raises_the_same(layered, monkeypatch):
     with pytest.raises(NonFiniteValue, match="nan at time 1") as fast:
         read_animation(shot)
     assert str(fast.value) == str(composed.value)
+
+
+def test_a_value_block_inside_the_frames_is_a_clear_error(layered):
+    """A block inside the samples leaves the attribute without a value for part of the range:
+    one clear error naming the attribute and the time, not a numpy exception."""
+    from lw_usd.errors import MissingAttribute
+
+    folder, _ = layered
+
+    def blocks(layer):
+        _samples(layer, "/Head", "lw:neck:rotate", Sdf.ValueTypeNames.Float3,
+                 {0.0: Gf.Vec3f(1, 2, 3), 2.0: Sdf.ValueBlock(), 4.0: Gf.Vec3f(4, 5, 6)})
+
+    _over_layer(folder / "blocks.usda", blocks)
+    shot = folder / "blocked.usda"
+    shot.write_text("#usda 1.0\n(\n    subLayers = [@./blocks.usda@, @./anim.usda@, "
+                    "@./head.usda@]\n)\n")
+    with pytest.raises(MissingAttribute, match=r"lw:neck:rotate.*no value at time 2 "):
+        read_animation(shot)
