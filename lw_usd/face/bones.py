@@ -10,7 +10,10 @@ and the skull and 0 on the neck base rim; the throat and the neck between them b
 through the B-spline basis.
 
 Posing is :mod:`lw_usd.muscles.pose` (one implementation of the conventions); this module
-adds the head-level wrappers.
+adds the head-level wrappers. The bones move the levels 0 .. ``BONE_LEVEL`` rigidly with the
+refined weights (:func:`posed_nets`): posing level 0 alone turns the big level-1/2 offsets
+of the throat and mouth cavity with the sheared coarse frames and folds the floor of the
+mouth at full opening.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ import numpy as np
 
 from lw_usd.face import shape
 from lw_usd.face.model import Head
+from lw_usd.hbspline import LevelOperators, make_operators, push_down
 from lw_usd.muscles.bones import Bones
-from lw_usd.muscles.pose import head_transform, jaw_transform, pose_eyes
+from lw_usd.muscles.pose import bone_hook, head_transform, jaw_transform, pose_eyes
 from lw_usd.muscles.pose import pose_base_points as _pose_base_points
 
 __all__ = [
@@ -34,6 +38,7 @@ __all__ = [
     "neck_weight_field",
     "pose_base_points",
     "pose_parts",
+    "posed_nets",
 ]
 
 #: a point on the condylar (hinge) axis, just in front of the ears, cm
@@ -103,6 +108,28 @@ def pose_base_points(head: Head, jaw_deg=0.0, neck_deg3=None, *,
     """
     bp = head.surface.base_points if base_points is None else base_points
     return _pose_base_points(head.bones, bp, jaw_deg, neck_deg3)
+
+
+def posed_nets(head: Head, jaw_deg=0.0, neck_deg3=None, *,
+               ops: LevelOperators | None = None, grid: bool = True) -> list[np.ndarray]:
+    """Every level's net of the skin posed by the bones (no muscles).
+
+    Level 0 is :func:`pose_base_points`; the levels up to
+    :data:`lw_usd.muscles.pose.BONE_LEVEL` get the bone corrections
+    (:func:`lw_usd.muscles.pose.bone_corrections`); finer levels follow in their frames.
+
+    Parameters
+    ----------
+    jaw_deg : float or (F,), degrees;  neck_deg3 : (3,) or (F, 3), degrees
+    ops : LevelOperators, optional   of ``head.surface`` (made when not given)
+
+    Returns
+    -------
+    list of (nu_k, nv_k, 3) or (F, nu_k, nv_k, 3) float64 per level (flat with ``grid=False``)
+    """
+    ops = make_operators(head.surface) if ops is None else ops
+    bp = pose_base_points(head, jaw_deg, neck_deg3)
+    return push_down(ops, bp, hook=bone_hook(head.bones, ops, jaw_deg, neck_deg3), grid=grid)
 
 
 def pose_parts(head: Head, jaw=0.0, neck=None, gaze=None) -> Mapping[str, np.ndarray]:

@@ -9,6 +9,8 @@ from lw_usd.muscles.contract import TYPE_III_MAX_STRETCH, combine_displacements,
 from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, make_field
 from lw_usd.muscles.model import CONTRACTIONS, KINDS, Muscle, make_muscle
 from lw_usd.muscles.pose import (
+    bone_corrections,
+    bone_hook,
     head_transform,
     jaw_transform,
     pose_base_points,
@@ -19,6 +21,8 @@ from lw_usd.muscles.rig import MuscleRig, MuscleWarning, make_muscle_rig
 __all__ = [
     "Bones",
     "CONTRACTIONS",
+    "bone_corrections",
+    "bone_hook",
     "KINDS",
     "MAX_SHORTENING",
     "Muscle",

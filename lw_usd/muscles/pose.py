@@ -14,6 +14,15 @@ The jaw rotates each level-0 control vertex about the hinge axis by ``weight * a
 translates it forward (+Z) by ``weight * jaw_forward * angle / 30``; then the head rotates each
 vertex about the neck pivot by ``neck_weight * (pitch, yaw, roll)``. Finer levels follow through
 the hierarchy (paper §2.3.2), so the muscles attached to a moved level move with it.
+
+The bones act on the coarse level through its weights, but the coarse net of a small head
+is too coarse for the jaw: a whole level-0 row span holds the throat and the mouth cavity,
+and the level-1 and level-2 offsets there, turned with the partly rotated frames of the
+coarser surface, fold the floor of the mouth. So the posed levels ``1 .. BONE_LEVEL`` are the
+neutral nets of those levels moved by the same bone weights, refined (the subdivision of the
+level-0 weight map), and finer levels ride along in their frames:
+:func:`bone_corrections` gives what a push-down of the posed level-0 net must add to the
+levels ``1 .. BONE_LEVEL``, and :func:`bone_hook` adds it in :func:`lw_usd.hbspline.push_down`.
 """
 
 from __future__ import annotations
@@ -21,10 +30,14 @@ from __future__ import annotations
 import numpy as np
 
 from lw_usd.errors import MuscleError
+from lw_usd.hbspline import LevelOperators, push_down, refine_level
 from lw_usd.muscles.bones import Bones
 
 __all__ = [
+    "BONE_LEVEL",
     "JAW_FORWARD_REFERENCE_DEG",
+    "bone_corrections",
+    "bone_hook",
     "axis_angle_matrices",
     "euler_matrices",
     "pose_base_points",
@@ -36,7 +49,11 @@ __all__ = [
 #: the jaw opening (degrees) at which the forward translation equals ``Bones.jaw_forward``
 JAW_FORWARD_REFERENCE_DEG = 30.0
 
+#: the finest level the bones move rigidly (through the refined weights); finer levels follow
+BONE_LEVEL = 2
+
 _FORWARD = np.array([0.0, 0.0, 1.0])
+_X, _Y, _Z = np.eye(3)
 
 
 def _frames(values, width: int | None, what: str) -> tuple[np.ndarray, bool]:
@@ -116,25 +133,137 @@ def pose_base_points(bones: Bones, base_points: np.ndarray, jaw_deg=0.0, neck_de
         raise MuscleError(f'"jaw" and "neck" disagree in frames: {len(jaw)} vs {len(neck)}')
     jaw = np.broadcast_to(jaw, (nf,))
     neck = np.broadcast_to(neck, (nf, 3))
-    pts = bp.reshape(-1, 3)
-    wj = np.asarray(bones.jaw_weights, dtype=np.float64).reshape(-1)
-    wn = np.asarray(bones.neck_weights, dtype=np.float64).reshape(-1)
-    # jaw: per-vertex rotation by weight * angle about the hinge, plus forward translation
-    ang = np.radians(jaw)[:, None] * wj[None, :]                       # (F, n)
-    rj = axis_angle_matrices(bones.jaw_axis, ang)                       # (F, n, 3, 3)
-    piv = np.asarray(bones.jaw_pivot, dtype=np.float64)
-    p = np.einsum("fnab,nb->fna", rj, pts - piv) + piv
-    fwd = float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
-    p += fwd[..., None] * _FORWARD
-    # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot
-    rn = euler_matrices(neck[:, None, :] * wn[None, :, None])           # (F, n, 3, 3)
-    npiv = np.asarray(bones.neck_pivot, dtype=np.float64)
-    p = np.einsum("fnab,fnb->fna", rn, p - npiv) + npiv
+    p = _pose_points(bones, bp.reshape(-1, 3), np.asarray(bones.jaw_weights).reshape(-1),
+                     np.asarray(bones.neck_weights).reshape(-1), jaw, neck)
     res = p.reshape(nf, *bp.shape)
     if out is not None:
         out[...] = res
         res = out
     return res if (jb or nb) else res[0]
+
+
+def _frames_of(jaw_deg, neck_deg) -> tuple[np.ndarray, np.ndarray, bool]:
+    jaw, jb = _frames(jaw_deg, None, "jaw")
+    neck, nb = _frames(neck_deg, 3, "neck")
+    nf = max(len(jaw), len(neck))
+    if len(jaw) not in (1, nf) or len(neck) not in (1, nf):
+        raise MuscleError(f'"jaw" and "neck" disagree in frames: {len(jaw)} vs {len(neck)}')
+    return np.broadcast_to(jaw, (nf,)), np.broadcast_to(neck, (nf, 3)), jb or nb
+
+
+def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
+                 jaw: np.ndarray, neck: np.ndarray) -> np.ndarray:
+    """Points ``(n, 3)`` with jaw and neck weights ``(n,)`` posed per frame: ``(F, n, 3)``."""
+    wj = np.asarray(wj, dtype=np.float64)
+    wn = np.asarray(wn, dtype=np.float64)
+    # jaw: per-vertex rotation by weight * angle about the hinge, plus forward translation
+    # (a zero turn is exact identity, so the vertices and frames without one are skipped)
+    piv = np.asarray(bones.jaw_pivot, dtype=np.float64)
+    p = np.broadcast_to(pts - piv, (len(jaw), *pts.shape)).copy()
+    sel = np.flatnonzero(wj)
+    if len(sel) and np.any(jaw):
+        ang = np.radians(jaw)[:, None] * wj[None, sel]                 # (F, s)
+        p[:, sel] = _rotate(bones.jaw_axis, ang, p[:, sel])
+    p += piv
+    fwd = float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
+    p += fwd[..., None] * _FORWARD
+    # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot,
+    # Ry(yaw) @ Rx(pitch) @ Rz(roll) applied right to left
+    npiv = np.asarray(bones.neck_pivot, dtype=np.float64)
+    q = p - npiv
+    sel = np.flatnonzero(wn)
+    if len(sel) and np.any(neck):
+        r = np.radians(neck)[:, None, :] * wn[None, sel, None]          # (F, s, 3)
+        qs = q[:, sel]
+        for axis, c in ((_Z, 2), (_X, 0), (_Y, 1)):
+            if np.any(neck[:, c]):
+                qs = _rotate(axis, r[..., c], qs)
+        q[:, sel] = qs
+    return q + npiv
+
+
+def _rotate(axis: np.ndarray, ang: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v (F, n, 3)`` rotated about the unit ``axis`` by ``ang (F, n)`` (Rodrigues)."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    c, s = np.cos(ang), np.sin(ang)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    t = (x * k[0] + y * k[1] + z * k[2]) * (1.0 - c)
+    out = np.empty(np.broadcast_shapes(v.shape, c.shape + (3,)))
+    out[..., 0] = x * c + (k[1] * z - k[2] * y) * s + t * k[0]
+    out[..., 1] = y * c + (k[2] * x - k[0] * z) * s + t * k[1]
+    out[..., 2] = z * c + (k[0] * y - k[1] * x) * s + t * k[2]
+    return out
+
+
+def _bone_levels(bones: Bones, ops: LevelOperators, level: int):
+    """Neutral flat nets and refined (jaw, neck) weights of levels 0..level (cached)."""
+    key = ("bone_levels", level, np.asarray(bones.jaw_weights).tobytes(),
+           np.asarray(bones.neck_weights).tobytes())
+    got = ops._cache.get(key)
+    if got is None:
+        nets = push_down(ops, stop=level, grid=False)
+        wj = [np.asarray(bones.jaw_weights, dtype=np.float64).reshape(-1)]
+        wn = [np.asarray(bones.neck_weights, dtype=np.float64).reshape(-1)]
+        for k in range(level):
+            wj.append(ops.refine[k] @ wj[-1])
+            wn.append(ops.refine[k] @ wn[-1])
+        got = ops._cache[key] = ([np.asarray(n, dtype=np.float64) for n in nets], wj, wn)
+    return got
+
+
+def bone_corrections(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
+                     level: int = BONE_LEVEL) -> list[np.ndarray]:
+    """What the levels ``1 .. level`` of a push-down of the posed level-0 net must add.
+
+    Level ``k`` of the pose is the neutral level-``k`` net posed vertex by vertex with the
+    refined bone weights; the correction is that minus the push-down step (refinement plus
+    the level-``k`` offsets) of the posed level ``k - 1``. So ``refine(X_{k-1}) + C_k`` is the
+    rigidly posed level ``k`` when level ``k - 1`` is, and muscle displacements of coarser
+    levels are refined on top. Frames with no pose get exact zeros.
+
+    Returns
+    -------
+    list of ``level + 1`` arrays ``(F, n_k, 3)`` float64 (index 0 is zero: level 0 is
+    :func:`pose_base_points`).
+    """
+    jaw, neck, _ = _frames_of(jaw_deg, neck_deg)
+    nf = len(jaw)
+    level = min(int(level), ops.levels - 1)
+    nets, wj, wn = _bone_levels(bones, ops, level)
+    posed = (jaw != 0.0) | np.any(neck != 0.0, axis=1)
+    out = [np.zeros((nf, len(nets[k]), 3)) for k in range(level + 1)]
+    if not posed.any() or level < 1:
+        return out
+    jp, npd = jaw[posed], neck[posed]
+    m = len(jp)
+    prev = _pose_points(bones, nets[0], wj[0], wn[0], jp, npd)
+    for k in range(1, level + 1):
+        cur = _pose_points(bones, nets[k], wj[k], wn[k], jp, npd)
+        x = np.ascontiguousarray(prev.transpose(1, 0, 2)).reshape(len(nets[k - 1]), m * 3)
+        ref = refine_level(ops, k, x, m, single_fast=False)
+        out[k][posed] = cur - ref.reshape(len(nets[k]), m, 3).transpose(1, 0, 2)
+        prev = cur
+    return out
+
+
+def bone_hook(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
+              level: int = BONE_LEVEL, then=None):
+    """A :func:`lw_usd.hbspline.push_down` hook adding :func:`bone_corrections`.
+
+    ``push_down(ops, pose_base_points(bones, bp, jaw, neck), hook=bone_hook(bones, ops,
+    jaw, neck))`` is the posed skin; ``then`` (another hook, e.g. the muscles) runs after.
+    """
+    corr = bone_corrections(bones, ops, jaw_deg, neck_deg, level=level)
+    _, _, batched = _frames_of(jaw_deg, neck_deg)
+
+    def hook(k: int, net: np.ndarray) -> np.ndarray:
+        if 1 <= k < len(corr):
+            c = corr[k] if (batched or net.ndim == 3) else corr[k][0]
+            net = net + c.reshape(net.shape)
+        return net if then is None else then(k, net)
+
+    return hook
 
 
 def jaw_transform(bones: Bones, jaw_deg=0.0, neck_deg=None) -> np.ndarray:

@@ -4,7 +4,9 @@ Per frame (vectorized over a batch of frames, no Python loop over vertices):
 
 1. pose the level-0 control vertices (:func:`lw_usd.muscles.pose.pose_base_points`);
 2. for k = 0 .. L-1: refine level k-1, add the level-k offsets in the frames of the (posed,
-   contracted) level k-1 surface, then apply the level-k muscles: every muscle is evaluated at
+   contracted) level k-1 surface (on the levels up to ``BONE_LEVEL`` add the bone correction
+   of :func:`lw_usd.muscles.pose.bone_corrections`, so those levels are posed rigidly with
+   the refined bone weights), then apply the level-k muscles: every muscle is evaluated at
    the nodes of its level's control vertices (surface points and frames of the *current*
    level-k surface there), its ends are the current surface points of their levels, and the
    displacements of all muscles of the level are combined by the interaction rule and added to
@@ -55,7 +57,7 @@ from lw_usd.muscles.contract import (
 )
 from lw_usd.muscles.fields import MuscleField, make_field
 from lw_usd.muscles.model import Muscle
-from lw_usd.muscles.pose import pose_base_points, pose_eyes
+from lw_usd.muscles.pose import bone_corrections, pose_base_points, pose_eyes
 
 __all__ = [
     "MuscleWarning",
@@ -168,6 +170,14 @@ class MuscleRig:
         return pose_base_points(self.bones, hs.base_points, jaw_a,
                                 neck_a.reshape(-1, 3))
 
+    def bone_corrections(self, jaw=None, neck=None) -> list[np.ndarray] | None:
+        """Per-level bone corrections ``(F, n_k, 3)`` of the pose (None without bones)."""
+        if self.bones is None:
+            return None
+        jaw_a = np.atleast_1d(np.asarray(0.0 if jaw is None else jaw, dtype=np.float64))
+        neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
+        return bone_corrections(self.bones, self.operators, jaw_a, neck_a.reshape(-1, 3))
+
     def eye_transforms(self, gaze=None, neck=None) -> np.ndarray:
         """Per-eye 4x4 transforms ``(F, 2, 4, 4)`` (see :func:`pose_eyes`)."""
         if self.bones is None:
@@ -217,7 +227,8 @@ class MuscleRig:
                                   f"got {out.shape} {out.dtype}")
         target = out.reshape(nf, *out.shape[-3:]) if out is not None else None
         nets = self._run(np.broadcast_to(base, (nf, *base.shape[1:])),
-                         np.broadcast_to(act, (nf, act.shape[1])), target, all_levels)
+                         np.broadcast_to(act, (nf, act.shape[1])), target, all_levels,
+                         self.bone_corrections(jaw, neck))
         if not single:
             if out is not None:
                 return nets[:-1] + [out] if all_levels else out
@@ -237,14 +248,18 @@ class MuscleRig:
         return tessellation.evaluate(self.evaluate(activations, jaw, neck), dtype=dtype,
                                      out=out)
 
-    def muscle_hook(self, activations) -> Callable[[int, np.ndarray], np.ndarray]:
-        """A ``hook(k, net_k)`` for :func:`lw_usd.hbspline.push_down` applying the muscles.
+    def muscle_hook(self, activations, jaw=None, neck=None
+                    ) -> Callable[[int, np.ndarray], np.ndarray]:
+        """A ``hook(k, net_k)`` for :func:`lw_usd.hbspline.push_down` applying the bones'
+        corrections of the pose ``(jaw, neck)`` and the muscles.
 
-        ``push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(a))`` gives the
-        same nets as ``rig.evaluate(a, jaw, neck, all_levels=True)`` (slower: it allocates).
-        The hook must see the levels in order 0, 1, ... (as ``push_down`` calls it).
+        ``push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(a, jaw, neck))``
+        gives the same nets as ``rig.evaluate(a, jaw, neck, all_levels=True)`` (slower: it
+        allocates). The hook must see the levels in order 0, 1, ... (as ``push_down`` calls
+        it).
         """
         act, _ = self._activations(activations)
+        corr = self.bone_corrections(jaw, neck)
         seen: dict[int, np.ndarray] = {}
 
         def hook(k: int, net: np.ndarray) -> np.ndarray:
@@ -252,6 +267,9 @@ class MuscleRig:
             flat = net if batched else net[None]
             nf, n = flat.shape[:2]
             x = np.ascontiguousarray(flat.transpose(1, 0, 2)).reshape(n, nf * 3)
+            if corr is not None and 1 <= k < len(corr):
+                x.reshape(n, nf, 3)[...] += np.broadcast_to(corr[k], (nf, n, 3)).transpose(
+                    1, 0, 2)
             seen[k] = x
             self._apply_muscles(k, seen, np.broadcast_to(act, (nf, act.shape[1])), None)
             res = x.reshape(n, nf, 3).transpose(1, 0, 2)
@@ -285,8 +303,10 @@ class MuscleRig:
         if len(base) not in (1, nf) or len(act) not in (1, nf):
             raise MuscleError(f"activations ({len(act)} frames) and pose ({len(base)} frames) "
                               "disagree")
+        corr = self.bone_corrections(np.asarray(jaw, dtype=np.float64).reshape(-1),
+                                     np.asarray(neck, dtype=np.float64).reshape(-1, 3))
         return self._push(np.broadcast_to(base, (nf, *base.shape[1:])),
-                          np.broadcast_to(act, (nf, act.shape[1])))[-1]
+                          np.broadcast_to(act, (nf, act.shape[1])), corr)[-1]
 
     # ----------------------------------------------------------------- internals
     def _workspace(self, nf: int) -> dict:
@@ -308,13 +328,15 @@ class MuscleRig:
                 self._cache[key] = ws
         return ws
 
-    def _push(self, base: np.ndarray, act: np.ndarray) -> list[np.ndarray]:
+    def _push(self, base: np.ndarray, act: np.ndarray,
+              corr: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
         """Every level's net of a batch, point-major ``(n_k, F * 3)`` (workspace arrays).
 
         Level 0 is posed, then each level is refined with its offsets
-        (:func:`lw_usd.hbspline.refine_level`, the push-down of the hierarchy itself) and
-        moved by its muscles. Every frame takes the batched arithmetic, so a frame's values do
-        not depend on the frames evaluated with it.
+        (:func:`lw_usd.hbspline.refine_level`, the push-down of the hierarchy itself), gets
+        its bone correction ``corr[k]`` (``(F or 1, n_k, 3)``, from :meth:`bone_corrections`;
+        None: the level-0 pose only) and is moved by its muscles. Every frame takes the
+        batched arithmetic, so a frame's values do not depend on the frames evaluated with it.
         """
         hs = self.surface
         ops = self.operators
@@ -326,13 +348,17 @@ class MuscleRig:
         self._apply_muscles(0, xs, act, ws)
         for k in range(1, hs.levels):
             refine_level(ops, k, xs[k - 1], nf, out=xs[k], single_fast=False)
+            if corr is not None and k < len(corr):
+                n = xs[k].shape[0]
+                xs[k].reshape(n, nf, 3)[...] += np.broadcast_to(corr[k], (nf, n, 3)).transpose(
+                    1, 0, 2)
             self._apply_muscles(k, xs, act, ws)
         return xs
 
-    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool):
+    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool, corr=None):
         hs = self.surface
         nf = base.shape[0]
-        xs = self._push(base, act)
+        xs = self._push(base, act, corr)
         levels = range(hs.levels) if all_levels else [hs.levels - 1]
         res = []
         for k in levels:

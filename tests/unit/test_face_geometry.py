@@ -8,10 +8,11 @@ from scipy.spatial import cKDTree
 
 from lw_usd.errors import FaceError
 from lw_usd.face import build, shape
-from lw_usd.face.bones import pose_base_points, pose_parts
+from lw_usd.face.bones import pose_base_points, pose_parts, posed_nets
 from lw_usd.face.landmarks import LANDMARK_NAMES, landmark_points
 from lw_usd.face.variants import VARIANTS, make_variant, variant_edits
 from lw_usd.hbspline import evaluate_net, make_operators, push_down
+from lw_usd.muscles.pose import BONE_LEVEL, bone_corrections
 
 SPP = 12  # tessellation density of the geometric checks (vertices per patch and direction)
 
@@ -33,10 +34,11 @@ def grid_uv(per_patch: int) -> np.ndarray:
     return np.stack([uu.ravel(), vv.ravel()], -1)
 
 
-def skin(hs, base_points=None, per_patch: int = SPP):
-    """Points and unit normals of the finest surface on a regular parameter grid."""
+def skin(hs, base_points=None, per_patch: int = SPP, net=None):
+    """Points and unit normals of the finest surface (or of the finest ``net``) on a regular
+    parameter grid."""
     uv = grid_uv(per_patch)
-    net = push_down(make_operators(hs), base_points)[-1]
+    net = push_down(make_operators(hs), base_points)[-1] if net is None else net
     p = evaluate_net(net, uv, level=hs.levels - 1)
     n = np.cross(evaluate_net(net, uv, level=hs.levels - 1, deriv=(1, 0)),
                  evaluate_net(net, uv, level=hs.levels - 1, deriv=(0, 1)))
@@ -202,28 +204,33 @@ def test_no_self_intersection_neutral(head):
     assert self_intersections(pts) == 0
 
 
-@pytest.mark.xfail(reason="open problem: the response is smooth now, but at 30 degrees the "
-                   "level-0 jaw pose folds the floor of the mouth cavity (about 1300 crossing "
-                   "triangle pairs, all inside the mouth, none in the neck; see docs/head.md)",
-                   strict=False)
-def test_no_self_intersection_jaw_open(head):
-    _, pts, _ = skin(head.surface, pose_base_points(head, 30.0))
+@pytest.mark.parametrize("jaw", [10.0, 20.0, 30.0])
+def test_no_self_intersection_jaw_open(head, jaw):
+    # posing level 0 alone folded the floor of the mouth (1316 crossing pairs at 30 degrees)
+    _, pts, _ = skin(head.surface, net=posed_nets(head, jaw)[-1])
     assert self_intersections(pts) == 0
 
 
-def _largest_step(head, base_points) -> float:
-    """Largest movement (cm) of any tessellated skin point between consecutive poses."""
+def test_posed_nets_neutral_is_the_surface(head):
     ops = make_operators(head.surface)
+    corr = bone_corrections(head.bones, ops, np.array([0.0, 0.0]), np.zeros((2, 3)))
+    assert len(corr) == BONE_LEVEL + 1 and not any(np.any(c) for c in corr)   # exact zeros
+    for a, b in zip(posed_nets(head, 0.0, np.zeros(3), ops=ops), push_down(ops)):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def _largest_step(head, jaw, neck=None) -> float:
+    """Largest movement (cm) of any tessellated skin point between consecutive poses."""
     uv = grid_uv(6)
-    pts = np.array([evaluate_net(push_down(ops, b)[-1], uv, level=head.surface.levels - 1)
-                    for b in base_points])
+    nets = posed_nets(head, jaw, neck)[-1]
+    pts = np.array([evaluate_net(n, uv, level=head.surface.levels - 1) for n in nets])
     return float(np.linalg.norm(np.diff(pts, axis=0), axis=2).max())
 
 
 def test_jaw_response_is_smooth(head):
     # 0.25 degrees about the hinge moves a point 12 cm away by 0.05 cm; the skin (throat and
     # mouth cavity included) must follow without frame flips (it once jumped 1.4 cm)
-    assert _largest_step(head, pose_base_points(head, np.arange(0.0, 30.01, 0.25))) < 0.1
+    assert _largest_step(head, np.arange(0.0, 30.01, 0.25)) < 0.1
 
 
 @pytest.mark.parametrize("axis", [0, 1], ids=["pitch", "yaw"])
@@ -232,7 +239,7 @@ def test_neck_response_is_smooth(head, axis):
     ang = np.arange(-20.0, 20.01, 0.5)
     neck = np.zeros((len(ang), 3))
     neck[:, axis] = ang
-    assert _largest_step(head, pose_base_points(head, np.zeros(len(ang)), neck)) < 0.2
+    assert _largest_step(head, np.zeros(len(ang)), neck) < 0.2
 
 
 def test_eyes_and_teeth_clear_the_skin(head):

@@ -172,16 +172,22 @@ def test_points_and_normals_batch():
     assert eyes.shape == (1, 2, 4, 4)
 
 
+def _offset_torus(levels, values):
+    """A 4-level torus with four offsets at the given levels, and a jaw weight map (rows 2-6)."""
+    base = torus_base()
+    ij = np.array([[3, 1], [10, 4], [17, 2], [30, 9]])
+    hs = make_hierarchy(base, levels=4, offset_levels=np.array(levels), offset_indices=ij,
+                        offset_values=np.array(values, dtype=np.float64))
+    w = np.zeros(base.shape[:2])
+    w[2:7] = 1.0
+    return base, hs, w
+
+
 def test_push_down_hook_matches_the_rig():
     from lw_usd.hbspline import push_down
 
-    base = torus_base()
-    lv = np.array([1, 2, 2, 3])
-    ij = np.array([[3, 1], [10, 4], [17, 2], [30, 9]])
-    vals = np.array([[0.1, 0.0, 0.3], [0.0, 0.1, -0.2], [0.05, 0.05, 0.1], [0.0, 0.0, 0.1]])
-    hs = make_hierarchy(base, levels=4, offset_levels=lv, offset_indices=ij, offset_values=vals)
-    w = np.zeros(base.shape[:2])
-    w[2:7] = 1.0
+    base, hs, w = _offset_torus([1, 2, 2, 3], [[0.1, 0.0, 0.3], [0.0, 0.1, -0.2],
+                                               [0.05, 0.05, 0.1], [0.0, 0.0, 0.1]])
     b = bones_for(base, jaw_w=w)
     ms = [make_muscle("F", "fan", contraction="typeI", level=2, attachment_level=0,
                       attachment=(4.0, 0.0), insertion=(8.0, 0.3), angle=60.0),
@@ -192,7 +198,7 @@ def test_push_down_hook_matches_the_rig():
     rig = make_muscle_rig(hs, ms, b)
     act = np.array([[0.9, 0.5, 1.0], [0.2, 1.0, 0.4]])
     jaw, neck = np.array([5.0, 20.0]), np.array([[0, 10, 0], [5, 0, -3]])
-    ref = push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(act))
+    ref = push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(act, jaw, neck))
     got = rig.evaluate(act, jaw, neck, all_levels=True)
     for k in range(hs.levels):
         np.testing.assert_allclose(got[k], ref[k], atol=1e-10)
@@ -234,3 +240,34 @@ def test_evaluate_into_a_preallocated_net():
     np.testing.assert_array_equal(one, ref[1])
     with pytest.raises(MuscleError, match="out must be"):
         rig.evaluate(np.array([1.0]), out=np.empty((3, 3, 3)))
+
+
+def test_bone_levels_are_posed_rigidly_with_refined_weights():
+    from lw_usd.hbspline import make_operators, push_down
+    from lw_usd.muscles.pose import BONE_LEVEL, bone_corrections, bone_hook
+
+    base, hs, w = _offset_torus([1, 1, 2, 3], [[0.4, 0.0, 0.9], [0.0, 0.3, -0.6],
+                                               [0.05, 0.05, 0.1], [0.0, 0.0, 0.1]])
+    w[7] = 0.5
+    b = bones_for(base, jaw_w=w, neck_w=np.full(base.shape[:2], 0.7))
+    ops = make_operators(hs)
+    jaw, neck = np.array([0.0, 25.0]), np.array([[0.0, 0.0, 0.0], [5.0, -10.0, 3.0]])
+    nets = push_down(ops, pose_base_points(b, base, jaw, neck), grid=False,
+                     hook=bone_hook(b, ops, jaw, neck))
+    neutral = push_down(ops, grid=False)
+    wj, wn = w.reshape(-1), np.full(w.size, 0.7)
+    for k in range(1, BONE_LEVEL + 1):
+        wj, wn = ops.refine[k - 1] @ wj, ops.refine[k - 1] @ wn
+        want = pose_base_points(Bones(wj.reshape(-1, 1), wn.reshape(-1, 1), b.jaw_pivot,
+                                      b.jaw_axis, b.jaw_forward, b.neck_pivot, b.eye_centers),
+                                neutral[k].reshape(-1, 1, 3), jaw, neck)
+        np.testing.assert_allclose(nets[k], want.reshape(2, -1, 3), atol=1e-10)
+    corr = bone_corrections(b, ops, jaw, neck)
+    assert not np.any(corr[1][0]) and np.abs(corr[1][1]).max() > 0.01   # unposed frame: zeros
+    # the rig pushes down the same way (no muscles active)
+    rig = make_muscle_rig(hs, [make_muscle("F", "fan", contraction="typeI", level=2,
+                                           attachment_level=0, attachment=(4.0, 0.0),
+                                           insertion=(8.0, 0.3), angle=60.0)], b)
+    got = rig.evaluate(np.zeros(1), jaw, neck, all_levels=True)
+    for k in range(hs.levels):
+        np.testing.assert_allclose(got[k].reshape(2, -1, 3), nets[k], atol=1e-10)
