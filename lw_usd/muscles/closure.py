@@ -14,18 +14,22 @@ curvature parallel to the canthal line ``F2 - F1``:
 - ``beta`` is a node's angle about that axis from the canthal plane (the plane through the
   axis and the midpoint of the canthi); in the chart of :mod:`lw_usd.muscles.fields`,
   ``x`` runs along the canthal line (``x = +-1`` at the foci) and ``y`` across it;
-- the lid margin is the edge of the shell: per side (sign of ``y``) its angle is fitted as
-  ``beta_m(x) = H sqrt(1 - x^2)`` (zero at the canthi);
-- at activation 1 a node turns by ``phi = -beta_m(x) s``, with ``s = 1`` up to the margin (the
-  margin meets the canthal plane: the eye is shut; the lining behind it follows) and ``s``
-  fading (C1) to 0 at the sphincter's ellipse, so the lid skin stretches and nothing folds;
-  at activation ``a`` it turns by ``a phi``.
+- the lid margin is the edge of the shell, measured on the neutral surface sampled four
+  times finer than the nodes: per side of the foci line and per 1/8 of the canthal distance
+  (:data:`MARGIN_BINS`), the shell sample nearest the canthal plane, smoothed and zero at the
+  canthi, giving ``beta_m(x)`` per lid; across the foci line the two lids' ``beta_m`` are
+  blended over :data:`SIDE_BLEND` (a node on the line must not jump between the lids);
+- at activation 1 a node turns by ``phi = -beta_m(x) s r``: ``s = 1`` up to the margin (the
+  margin meets the canthal plane: the eye is shut; the socket lining behind it follows) and
+  fading (C1) over :data:`LID_STRETCH` of lid beyond it, so the lid skin stretches and nothing
+  folds; ``r`` fades with the distance from the eye centre (brow and cheek stay), and the
+  sphincter's own ellipse weight bounds it all; at activation ``a`` it turns by ``a phi``.
 
 The pivot is stored per node in the node's own surface frame ``(t_u, t_v, n)``, so it follows
 the head and the jaw whatever they do; the axis is the current line between the foci.
 Rotation keeps every lid point at its distance from the pivot: the lid never lifts off or cuts
-into the eyeball. The margin fibre, an arc over the globe, shortens by far less than the 25% of
-a fully contracted muscle (measured in ``docs/muscles.md``), so the normalization holds.
+into the eyeball. The margins, arcs over the globe, change length by far less than the 25% a
+fully contracted muscle shortens (measured in ``docs/muscles.md``), so the normalization holds.
 """
 
 from __future__ import annotations
