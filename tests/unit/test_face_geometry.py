@@ -365,6 +365,15 @@ def test_variant_parts_clear_the_skin(variants):
             assert clearance(part.points, pts, nrm).min() > 0.0
 
 
+def test_variants_do_not_self_intersect_at_full_jaw_opening(variants):
+    from lw_usd.face.bones import posed_nets
+
+    for v in variants.values():
+        net = posed_nets(v, 30.0)[-1]
+        pts = evaluate_net(net, grid_uv(SPP), level=v.surface.levels - 1)
+        assert self_intersections(pts) == 0, v.name
+
+
 def test_variants_do_not_self_intersect(variants):
     for v in variants.values():
         _, pts, _ = skin(v.surface)
