@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lw_usd.errors import MuscleError
+from lw_usd.hbspline import frames_from_derivatives
+from lw_usd.muscles.fields import fade
 
 __all__ = ["Closure", "closure_geometry", "rotate_entries"]
 
@@ -65,20 +67,15 @@ class Closure:
     phi : (e,) float64      rotation at activation 1, radians (about ``unit(F2 - F1)``)
     pivot : (e, 3) float64  the centre of curvature from the node's surface point, in the
                             node's neutral frame ``(t_u, t_v, n)``, cm
-    centre, radius          the pivot and the median lid-shell distance from it (cm)
-    margin : (2,) float64   the fitted margin angles ``H`` of the two sides, radians
     """
 
     phi: np.ndarray
     pivot: np.ndarray
-    centre: np.ndarray
-    radius: float
-    margin: np.ndarray
 
 
 def _fade(t: np.ndarray) -> np.ndarray:
-    t = np.clip(t, 0.0, 1.0)
-    return np.cos(0.5 * np.pi * t) ** 2
+    """1 at ``t <= 0``, ``cos^2`` down to 0 at ``t >= 1`` (:func:`~lw_usd.muscles.fields.fade`)."""
+    return fade(t, 0.0, 1.0)
 
 
 def closure_geometry(name: str, pts: np.ndarray, frames: tuple[np.ndarray, ...],
@@ -147,7 +144,7 @@ def closure_geometry(name: str, pts: np.ndarray, frames: tuple[np.ndarray, ...],
     off = c - pts
     pivot = np.stack([np.einsum("ij,ij->i", off, tu), np.einsum("ij,ij->i", off, tv),
                       np.einsum("ij,ij->i", off, n)], -1)
-    return Closure(phi, pivot, c, r, margin)
+    return Closure(phi, pivot)
 
 
 def _margin_profile(name: str, x3: np.ndarray, beta: np.ndarray) -> np.ndarray:
@@ -189,11 +186,9 @@ def rotate_entries(su: np.ndarray, sv: np.ndarray, axis: np.ndarray, theta: np.n
     ``su, sv`` are the current derivatives at the points (their frames carry ``pivot``
     ``(e, 3)``), ``axis (e, F, 3)`` unit vectors through the pivots.
     """
-    tu = su / np.maximum(np.linalg.norm(su, axis=-1, keepdims=True), _EPS)
-    n = np.cross(su, sv)
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), _EPS)
-    tv = np.cross(n, tu)
-    r = -(tu * pivot[:, None, 0:1] + tv * pivot[:, None, 1:2] + n * pivot[:, None, 2:3])
+    fr = frames_from_derivatives(su, sv)                      # (e, F, 3, [t_u, t_v, n])
+    r = -(fr[..., 0] * pivot[:, None, 0:1] + fr[..., 1] * pivot[:, None, 1:2]
+          + fr[..., 2] * pivot[:, None, 2:3])
     kr = np.cross(axis, r)
     kkr = np.cross(axis, kr)
     return np.sin(theta)[..., None] * kr + (1.0 - np.cos(theta))[..., None] * kkr

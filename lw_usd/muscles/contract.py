@@ -33,7 +33,6 @@ __all__ = [
     "plan_workspace",
     "calibrate_level",
     "basis_rows",
-    "surface_frame",
 ]
 
 #: Type III keeps the pull's length after projecting it on the tangent plane, but never
@@ -130,29 +129,6 @@ class LevelPlan:
     @cached_property
     def type_i_bulge(self) -> np.ndarray:
         return self.type_i * self.bulge
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a x b`` over the last axis (faster than ``np.cross`` for many small vectors)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
-    return out
-
-
-def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    v /= np.maximum(np.sqrt(np.einsum("...i,...i->...", v, v)), eps)[..., None]
-    return v
-
-
-def surface_frame(su: np.ndarray, sv: np.ndarray):
-    """Unit t_u, t_v, n from derivatives ``(..., 3)`` (as ``frames_from_derivatives``)."""
-    tu = _unit(su.copy())
-    n = _unit(_cross(su, sv))
-    return tu, _cross(n, tu), n
 
 
 def plan_workspace(plan: LevelPlan, nf: int) -> dict[str, np.ndarray]:

@@ -43,12 +43,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lw_usd.hbspline import HierarchicalSurface, evaluate_net
-from lw_usd.muscles.closure import Closure, closure_geometry
+from lw_usd.hbspline import HierarchicalSurface, evaluate_net, frames_from_derivatives
 from lw_usd.muscles.model import Muscle
+
+if TYPE_CHECKING:  # closure uses this module's profiles; it is imported where it is used
+    from lw_usd.muscles.closure import Closure
 
 __all__ = [
     "MuscleField",
@@ -184,12 +187,13 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
         r = np.sqrt((x / a) ** 2 + (y / b) ** 2)
         w = fade(r, SPHINCTER_PLATEAU, 1.0)
         zero = np.zeros_like(w)
-        if m.contraction == "typeIII" and _over_bulge(hs, net_k, m, bulges) is not None:
+        pivot = _over_bulge(hs, net_k, m, bulges) if m.contraction == "typeIII" else None
+        if pivot is not None:
             rot = np.array([e1, [-e1[1], e1[0]]]) / c
 
             def to_chart(at: np.ndarray) -> np.ndarray:
                 return (wrap_uv(hs, at - centre) @ g.T) @ rot.T
-            return _closure_field(hs, net_k, m, uv, r, to_chart, bulges)
+            return _closure_field(hs, net_k, m, uv, r, to_chart, pivot)
         ref_q = SPHINCTER_PLATEAU * a * e1
         ref_uv = centre + np.linalg.solve(g, ref_q)
         return _pack(w, zero, zero, w, w, 0.0, np.stack([centre, centre]), (k, k),
@@ -262,23 +266,24 @@ def _over_bulge(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, bulges
 
 
 def _closure_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, uv: np.ndarray,
-                   r: np.ndarray, to_chart, bulges) -> MuscleField:
+                   r: np.ndarray, to_chart, pivot: np.ndarray) -> MuscleField:
     """A Type III sphincter: the rotation of :mod:`lw_usd.muscles.closure` inside its ellipse.
 
     ``r`` is the elliptic radius of the sphincter's ellipse at the nodes ``uv``; ``to_chart``
-    maps parameters to chart coordinates in units of half the focal distance.
+    maps parameters to chart coordinates in units of half the focal distance; ``pivot`` is
+    the eye centre it turns the lids about (:func:`_over_bulge`).
     """
+    from lw_usd.muscles.closure import Closure, closure_geometry
+
     k = m.level
     idx = np.flatnonzero(r < 1.0)
     kw = dict(periodic=hs.periodic, level=k)
 
     def frames(at: np.ndarray):
-        su = evaluate_net(net_k, at, deriv=(1, 0), **kw)
-        sv = evaluate_net(net_k, at, deriv=(0, 1), **kw)
-        tu = su / np.maximum(np.linalg.norm(su, axis=1, keepdims=True), 1e-300)
-        n = np.cross(su, sv)
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-        return evaluate_net(net_k, at, **kw), (tu, np.cross(n, tu), n)
+        fr = frames_from_derivatives(evaluate_net(net_k, at, deriv=(1, 0), **kw),
+                                     evaluate_net(net_k, at, deriv=(0, 1), **kw))
+        return evaluate_net(net_k, at, **kw), tuple(np.ascontiguousarray(fr[..., i])
+                                                     for i in range(3))
 
     f1, f2 = m.foci
     centre = f1 + 0.5 * wrap_uv(hs, f2 - f1)
@@ -298,7 +303,6 @@ def _closure_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, uv: np
     spts, (_, _, sn) = frames(suv)
     pts, frm = frames(uv[idx])
     foci = evaluate_net(net_k, m.foci, **kw)
-    pivot = _over_bulge(hs, net_k, m, bulges)
     q = to_chart(uv[idx])
     cl = closure_geometry(m.name, pts, frm, q[:, 0], q[:, 1],
                           fade(r[idx], SPHINCTER_PLATEAU, 1.0), (spts, sn, sq[:, 1]),
@@ -307,7 +311,7 @@ def _closure_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, uv: np
     sel = idx[keep]
     w = np.abs(cl.phi[keep]) / max(float(np.abs(cl.phi).max()), _CUT)
     zero = np.zeros(len(sel))
-    closure = Closure(cl.phi[keep], cl.pivot[keep], cl.centre, cl.radius, cl.margin)
+    closure = Closure(cl.phi[keep], cl.pivot[keep])
     return MuscleField(sel.astype(np.int64), w, zero, zero, zero, zero, 0.0,
                        np.stack([f1, f1 + wrap_uv(hs, f2 - f1)]), (k, k),
                        np.asarray(centre, dtype=np.float64), 0.0, np.asarray(centre),

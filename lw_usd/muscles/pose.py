@@ -126,20 +126,15 @@ def pose_base_points(bones: Bones, base_points: np.ndarray, jaw_deg=0.0, neck_de
     if bp.ndim != 3 or bp.shape[2] != 3 or bp.shape[:2] != np.shape(bones.jaw_weights):
         raise MuscleError(f"base points must be (nu0, nv0, 3) matching the bone weights "
                           f"{np.shape(bones.jaw_weights)}, got {bp.shape}")
-    jaw, jb = _frames(jaw_deg, None, "jaw")
-    neck, nb = _frames(neck_deg, 3, "neck")
-    nf = max(len(jaw), len(neck))
-    if len(jaw) not in (1, nf) or len(neck) not in (1, nf):
-        raise MuscleError(f'"jaw" and "neck" disagree in frames: {len(jaw)} vs {len(neck)}')
-    jaw = np.broadcast_to(jaw, (nf,))
-    neck = np.broadcast_to(neck, (nf, 3))
+    jaw, neck, batched = _frames_of(jaw_deg, neck_deg)
+    nf = len(jaw)
     p = _pose_points(bones, bp.reshape(-1, 3), np.asarray(bones.jaw_weights).reshape(-1),
                      np.asarray(bones.neck_weights).reshape(-1), jaw, neck)
     res = p.reshape(nf, *bp.shape)
     if out is not None:
         out[...] = res
         res = out
-    return res if (jb or nb) else res[0]
+    return res if batched else res[0]
 
 
 def _frames_of(jaw_deg, neck_deg) -> tuple[np.ndarray, np.ndarray, bool]:
