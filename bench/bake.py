@@ -50,11 +50,19 @@ def _inputs(folder: Path, seconds: float, samples: int | None = None):
     return folder / "head.usda", folder / f"anim_{int(seconds)}.usda"
 
 
+def _settle() -> None:
+    """Start a measurement with no writeback of the previous one pending (each bake writes
+    100 MB-1 GB; the kernel flushing it would otherwise run on the cores being measured)."""
+    if hasattr(os, "sync"):
+        os.sync()
+
+
 def _bake(head, anim, out, *extra, cpu: list | None = None) -> float:
     """Wall seconds of one in-process bake (``cpu``: gets this process's CPU seconds)."""
     from pipeline import bake
 
     args = bake._parser().parse_args([str(head), str(anim), "-o", str(out), "--quiet", *extra])
+    _settle()
     c = time.process_time()
     t = time.perf_counter()
     bake.run_bake(args)
@@ -78,6 +86,7 @@ def _floor(head, anim, folder: Path, first: int, last: int) -> float:
                      np.concatenate([b.extent for b in blocks]),
                      {k: np.concatenate([b.transforms[k] for b in blocks])
                       for k in blocks[0].transforms})
+    _settle()
     c = time.process_time()
     t = time.perf_counter()
     write_floor_layer(folder / "floor.usdc", data)

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.common import Progress, check_output, make_parser, print_json
+from pipeline.common import Progress, check_output, keep_freed_memory, make_parser, print_json
 
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
 
@@ -159,6 +159,7 @@ def bake_chunk(spec: BakeSpec, a: int, b: int) -> str:
     """Compute frames ``a..b`` and write their chunk file (used by every executor)."""
     from lw_usd.usd.shot_io import write_chunk
 
+    keep_freed_memory()                  # in every process that bakes (pool, Dask, this one)
     path = chunk_path(spec, a, b)
     write_chunk(path, compute_chunk(spec, a, b), key=spec.key)
     return os.fspath(path)
@@ -282,6 +283,7 @@ def run_bake(args) -> dict:
     from lw_usd.errors import UsageError
 
     t0 = time.perf_counter()
+    keep_freed_memory()
     for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
         if v < 1:
             raise UsageError(f"{opt}: expected an integer >= 1, got {v}")

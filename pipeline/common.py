@@ -14,7 +14,8 @@ from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "atomic_path", "check_output", "Progress", "print_json"]
+__all__ = ["make_parser", "atomic_path", "check_output", "Progress", "print_json",
+           "keep_freed_memory"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -91,3 +92,42 @@ class Progress:
 
 def print_json(obj) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+#: glibc ``mallopt`` parameters and the values a bake sets (see :func:`keep_freed_memory`)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD = 32 * 2**20          # glibc's largest allowed value on 64-bit
+TRIM_THRESHOLD = 256 * 2**20
+_KEPT: list[bool] = []
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc keep memory a bake frees and reuse it, instead of handing it back to the
+    kernel and faulting it in again for the next block (once per process; True if set).
+
+    A bake allocates and frees the same few-hundred-KB to MB arrays every block (pxr's copies
+    of each frame's points and normals among them); with glibc's defaults each is a fresh
+    mapping, so every page of every frame's output costs a page fault. Allocations up to
+    :data:`MMAP_THRESHOLD` now come from the heap and up to :data:`TRIM_THRESHOLD` of free heap
+    stays mapped. Measured on the default head, 2,400 frames: 249k -> 42k page faults, system
+    time 0.5-1.9 s -> 0.4 s (docs/design.md). Peak memory is bounded by a chunk as before.
+    Only on Linux with glibc; elsewhere nothing changes.
+    """
+    if _KEPT:
+        return _KEPT[0]
+    ok = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import ctypes.util
+
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            mallopt = libc.mallopt
+        except (OSError, AttributeError):      # not glibc (musl has no mallopt)
+            mallopt = None
+        if mallopt is not None:
+            mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+            ok = bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and \
+                bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    _KEPT.append(ok)
+    return ok

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import design_matrix
@@ -66,6 +65,8 @@ def _design(bases, level: int, uv: np.ndarray) -> sp.csr_matrix:
 
 def _solve(a: sp.csr_matrix, r: np.ndarray, damping: float) -> np.ndarray:
     """Damped least squares ``min |a x - r|^2 + lam |x|^2`` via the normal equations."""
+    import scipy.sparse.linalg as spla  # here: keeps `import lw_usd.hbspline` light
+
     ata = (a.T @ a).tocsc()
     lam = damping * max(float(ata.diagonal().mean()), 1e-30)
     ata = ata + lam * sp.identity(ata.shape[0], format="csc")

@@ -1,0 +1,41 @@
+"""``keep_freed_memory``: a bake's allocate/free churn stops costing page faults."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc mallopt")
+
+_CHURN = textwrap.dedent("""
+    import resource, sys
+    import numpy as np
+    if sys.argv[1] == "keep":
+        from pipeline.common import keep_freed_memory
+        assert keep_freed_memory() and keep_freed_memory()      # set once, then a no-op
+    def churn():   # blocks of 0.3-16 MB written and freed while the next ones live, as a bake
+        a = b = None
+        for i in range(300):
+            a = np.ones(40_000 + (i * 7919) % 600_000)
+            b = np.ones(2_000_000 // (1 + i % 5))
+        return a, b
+    churn()
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    churn()
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+""")
+
+
+def _faults(mode: str) -> int:
+    out = subprocess.run([sys.executable, "-c", _CHURN, mode], check=True, capture_output=True,
+                         text=True).stdout
+    return int(out.split()[-1])
+
+
+def test_freed_memory_is_reused_without_page_faults():
+    default, kept = _faults("default"), _faults("keep")
+    # measured: 9,426 vs 0 minor page faults in the second pass of the churn
+    assert kept * 5 < default, (default, kept)
