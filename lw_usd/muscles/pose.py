@@ -148,46 +148,64 @@ def _frames_of(jaw_deg, neck_deg) -> tuple[np.ndarray, np.ndarray, bool]:
 
 def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
                  jaw: np.ndarray, neck: np.ndarray) -> np.ndarray:
-    """Points ``(n, 3)`` with jaw and neck weights ``(n,)`` posed per frame: ``(F, n, 3)``."""
+    """Points ``(n, 3)`` with jaw and neck weights ``(n,)`` posed per frame: ``(F, n, 3)``.
+
+    Computed component-major (``(3, F, n)``, each component contiguous); the three head turns
+    are turns about coordinate axes, so each touches two components and leaves the third
+    exactly as it was.
+    """
     wj = np.asarray(wj, dtype=np.float64)
     wn = np.asarray(wn, dtype=np.float64)
+    nf, n = len(jaw), len(pts)
     # jaw: per-vertex rotation by weight * angle about the hinge, plus forward translation
     # (a zero turn is exact identity, so the vertices and frames without one are skipped)
     piv = np.asarray(bones.jaw_pivot, dtype=np.float64)
-    p = np.broadcast_to(pts - piv, (len(jaw), *pts.shape)).copy()
+    p = np.empty((3, nf, n))
+    p[...] = (pts - piv).T[:, None, :]
     sel = np.flatnonzero(wj)
     if len(sel) and np.any(jaw):
         ang = np.radians(jaw)[:, None] * wj[None, sel]                 # (F, s)
-        p[:, sel] = _rotate(bones.jaw_axis, ang, p[:, sel])
-    p += piv
-    fwd = float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
-    p += fwd[..., None] * _FORWARD
+        p[:, :, sel] = _rotate(bones.jaw_axis, ang, p[:, :, sel])
+    p += piv[:, None, None]
+    p[2] += float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
     # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot,
     # Ry(yaw) @ Rx(pitch) @ Rz(roll) applied right to left
     npiv = np.asarray(bones.neck_pivot, dtype=np.float64)
-    q = p - npiv
+    p -= npiv[:, None, None]
     sel = np.flatnonzero(wn)
     if len(sel) and np.any(neck):
-        r = np.radians(neck)[:, None, :] * wn[None, sel, None]          # (F, s, 3)
-        qs = q[:, sel]
-        for axis, c in ((_Z, 2), (_X, 0), (_Y, 1)):
+        r = np.radians(neck)[:, :, None] * wn[None, None, sel]          # (F, 3, s)
+        q = p[:, :, sel]
+        for c, (a, b) in ((2, (0, 1)), (0, (1, 2)), (1, (2, 0))):     # Rz, Rx, Ry
             if np.any(neck[:, c]):
-                qs = _rotate(axis, r[..., c], qs)
-        q[:, sel] = qs
-    return q + npiv
+                _turn(q[a], q[b], r[:, c])
+        p[:, :, sel] = q
+    p += npiv[:, None, None]
+    return p.transpose(1, 2, 0)
+
+
+def _turn(x: np.ndarray, y: np.ndarray, ang: np.ndarray) -> None:
+    """Turn the pair ``(x, y)`` in place by ``ang`` (right-handed about the third axis)."""
+    c, s = np.cos(ang), np.sin(ang)
+    xs = x * s
+    x *= c
+    x -= y * s
+    y *= c
+    y += xs
 
 
 def _rotate(axis: np.ndarray, ang: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v (F, n, 3)`` rotated about the unit ``axis`` by ``ang (F, n)`` (Rodrigues)."""
+    """Vectors ``v (3, F, n)`` (component-major) rotated about the unit ``axis`` by
+    ``ang (F, n)`` (Rodrigues)."""
     k = np.asarray(axis, dtype=np.float64)
     k = k / np.linalg.norm(k)
     c, s = np.cos(ang), np.sin(ang)
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    x, y, z = v
     t = (x * k[0] + y * k[1] + z * k[2]) * (1.0 - c)
-    out = np.empty(np.broadcast_shapes(v.shape, c.shape + (3,)))
-    out[..., 0] = x * c + (k[1] * z - k[2] * y) * s + t * k[0]
-    out[..., 1] = y * c + (k[2] * x - k[0] * z) * s + t * k[1]
-    out[..., 2] = z * c + (k[0] * y - k[1] * x) * s + t * k[2]
+    out = np.empty(v.shape)
+    out[0] = x * c + (k[1] * z - k[2] * y) * s + t * k[0]
+    out[1] = y * c + (k[2] * x - k[0] * z) * s + t * k[1]
+    out[2] = z * c + (k[0] * y - k[1] * x) * s + t * k[2]
     return out
 
 
@@ -250,12 +268,11 @@ def bone_hook(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
     jaw, neck))`` is the posed skin; ``then`` (another hook, e.g. the muscles) runs after.
     """
     corr = bone_corrections(bones, ops, jaw_deg, neck_deg, level=level)
-    _, _, batched = _frames_of(jaw_deg, neck_deg)
 
     def hook(k: int, net: np.ndarray) -> np.ndarray:
+        # net: flat (n_k, 3) or (F, n_k, 3); one pose (F = 1) applies to every frame
         if 1 <= k < len(corr):
-            c = corr[k] if (batched or net.ndim == 3) else corr[k][0]
-            net = net + c.reshape(net.shape)
+            net = net + (corr[k] if net.ndim == 3 else corr[k][0])
         return net if then is None else then(k, net)
 
     return hook

@@ -57,7 +57,7 @@ from lw_usd.muscles.contract import (
 )
 from lw_usd.muscles.fields import MuscleField, make_field
 from lw_usd.muscles.model import Muscle
-from lw_usd.muscles.pose import bone_corrections, pose_base_points, pose_eyes
+from lw_usd.muscles.pose import bone_corrections, bone_hook, pose_base_points, pose_eyes
 
 __all__ = [
     "MuscleWarning",
@@ -251,7 +251,8 @@ class MuscleRig:
     def muscle_hook(self, activations, jaw=None, neck=None
                     ) -> Callable[[int, np.ndarray], np.ndarray]:
         """A ``hook(k, net_k)`` for :func:`lw_usd.hbspline.push_down` applying the bones'
-        corrections of the pose ``(jaw, neck)`` and the muscles.
+        corrections of the pose ``(jaw, neck)`` (:func:`~lw_usd.muscles.pose.bone_hook`) and
+        then the muscles.
 
         ``push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(a, jaw, neck))``
         gives the same nets as ``rig.evaluate(a, jaw, neck, all_levels=True)`` (slower: it
@@ -259,23 +260,22 @@ class MuscleRig:
         it).
         """
         act, _ = self._activations(activations)
-        corr = self.bone_corrections(jaw, neck)
         seen: dict[int, np.ndarray] = {}
 
-        def hook(k: int, net: np.ndarray) -> np.ndarray:
+        def muscles(k: int, net: np.ndarray) -> np.ndarray:
             batched = net.ndim == 3
             flat = net if batched else net[None]
             nf, n = flat.shape[:2]
             x = np.ascontiguousarray(flat.transpose(1, 0, 2)).reshape(n, nf * 3)
-            if corr is not None and 1 <= k < len(corr):
-                x.reshape(n, nf, 3)[...] += np.broadcast_to(corr[k], (nf, n, 3)).transpose(
-                    1, 0, 2)
             seen[k] = x
             self._apply_muscles(k, seen, np.broadcast_to(act, (nf, act.shape[1])), None)
             res = x.reshape(n, nf, 3).transpose(1, 0, 2)
             return np.ascontiguousarray(res if batched else res[0])
 
-        return hook
+        if self.bones is None:
+            return muscles
+        return bone_hook(self.bones, self.operators, 0.0 if jaw is None else jaw,
+                         neck, then=muscles)
 
     def influence(self, name: str) -> tuple[int, np.ndarray, np.ndarray]:
         """``(level, vertices (e,), weights (e,))`` of one muscle's area of influence."""

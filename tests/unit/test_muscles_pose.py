@@ -264,6 +264,13 @@ def test_bone_levels_are_posed_rigidly_with_refined_weights():
         np.testing.assert_allclose(nets[k], want.reshape(2, -1, 3), atol=1e-10)
     corr = bone_corrections(b, ops, jaw, neck)
     assert not np.any(corr[1][0]) and np.abs(corr[1][1]).max() > 0.01   # unposed frame: zeros
+    # one pose for a batch of frames (e.g. several activations under one jaw): every frame
+    one = pose_base_points(b, base, 25.0, neck[1])
+    both = push_down(ops, np.stack([one, one]), grid=False,
+                     hook=bone_hook(b, ops, 25.0, neck[1]))
+    for k in range(hs.levels):
+        np.testing.assert_array_equal(both[k][0], both[k][1])
+        np.testing.assert_allclose(both[k][1], nets[k][1], atol=1e-12)
     # the rig pushes down the same way (no muscles active)
     rig = make_muscle_rig(hs, [make_muscle("F", "fan", contraction="typeI", level=2,
                                            attachment_level=0, attachment=(4.0, 0.0),
