@@ -141,12 +141,16 @@ BLOCK = 12
 
 def compute_chunk(spec: BakeSpec, a: int, b: int, progress=None):
     """Frames ``a..b`` as a stream of :class:`~lw_usd.usd.shot_io.ChunkData` blocks of at most
-    :data:`BLOCK` frames (memory stays bounded however long the chunk)."""
+    :data:`BLOCK` frames, as even as they divide (memory stays bounded however long the
+    chunk; a batch of frames evaluates faster than a short remainder)."""
     from lw_usd.usd.shot_io import ChunkData
 
     ev, frames, acts, anim = _job(spec)
-    for s in range(a, b + 1, BLOCK):
-        i0, i1 = s - spec.frames[0], min(s + BLOCK - 1, b) - spec.frames[0] + 1
+    count = b - a + 1
+    blocks = -(-count // BLOCK)
+    for j in range(blocks):
+        i0 = a - spec.frames[0] + j * count // blocks
+        i1 = a - spec.frames[0] + (j + 1) * count // blocks
         block = ev.evaluate(acts[i0:i1], anim["jaw"][i0:i1], anim["neck"][i0:i1],
                             anim["gaze"][i0:i1])
         xforms = {name: t.transpose(0, 2, 1) for name, t in block.transforms.items()}

@@ -212,11 +212,13 @@ class Tessellation:
         ``(points, normals)``, each ``(nf, n, 3)`` C-contiguous of ``dtype``; ``extent``, if
         given, ``(nf, 2, 3)``, receives each frame's bounds of the points (min, max).
 
-        All frames at once: the separable basis as sparse products on the frames side by side
-        (along v, ``kron(I, B_v)``, then along u, ``kron(B_u, I)``; 13 products per vertex and
-        component for the points and both derivatives at the default density), then the
-        normals, then one transposing copy per output. Each frame's values are independent of
-        the other frames of the batch (sparse products sum per column in a fixed order).
+        All frames at once, one coordinate at a time: each coordinate of the nets is copied
+        out as ``(n_cv, nf)`` (frames side by side), the separable basis is applied as sparse
+        products (along v, ``kron(I, B_v)``, then along u, ``kron(B_u, I)``; 13 products per
+        vertex and coordinate for the points and both derivatives at the default density),
+        so the normals are contiguous elementwise passes, and each coordinate is copied into
+        the frame-major outputs. Each frame's values are independent of the other frames of
+        the batch (sparse products sum per column in a fixed order).
         """
         nu, nv = self.net_shape
         x = np.asarray(x)
@@ -226,36 +228,39 @@ class Tessellation:
         dt = np.dtype(dtype)
         ops = self._separable(dt)
         ws = self._batch_workspace(dt, nf)
-        xc = ws["x"]
-        np.copyto(xc, x, casting="unsafe")
-        spmm(ops["v0"], xc, ws["a"])
-        spmm(ops["u0"], ws["a"], ws["p"])
-        n = self.n_points
-        rec = np.dtype((np.void, 3 * dt.itemsize))      # one (x, y, z) as a record
-        _transpose_into(ws["p"], out[0], n, nf, rec)
-        if extent is not None:         # bounds of every frame at once (exact: min and max)
-            extent[:, 0] = _fold(np.minimum, ws["p"], ws["fold"]).reshape(nf, 3)
-            extent[:, 1] = _fold(np.maximum, ws["p"], ws["fold"]).reshape(nf, 3)
+        xc, a, p = ws["x"], ws["a"], ws["p"]                 # (3, rows, nf) each
+        x3 = x.reshape(nu * nv, nf, 3)
+        for c in range(3):
+            np.copyto(xc[c], x3[..., c], casting="unsafe")
+            spmm(ops["v0"], xc[c], a[c])
+            spmm(ops["u0"], a[c], p[c])
+            _coordinate_into(p[c], out[0], c)
+            if extent is not None:     # bounds of every frame at once (exact: min and max)
+                extent[:, 0, c] = _fold(np.minimum, p[c], ws["fold"])
+                extent[:, 1, c] = _fold(np.maximum, p[c], ws["fold"])
         if len(out) < 2:
             return out
-        spmm(ops["v1"], xc, ws["d"])
-        su = spmm(ops["u1"], ws["a"], ws["su"]).reshape(n, nf, 3)
-        sv = spmm(ops["u0"], ws["d"], ws["sv"]).reshape(n, nf, 3)
+        d, su, sv = ws["d"], ws["su"], ws["sv"]
+        for c in range(3):
+            spmm(ops["v1"], xc[c], d[c])
+            spmm(ops["u1"], a[c], su[c])
+            spmm(ops["u0"], d[c], sv[c])
         nn, t, s = ws["n"], ws["t"], ws["s"]
-        for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
-            np.multiply(su[..., a], sv[..., b], out=nn[..., c])
-            np.multiply(su[..., b], sv[..., a], out=t)
-            np.subtract(nn[..., c], t, out=nn[..., c])
+        for a_, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
+            np.multiply(su[a_], sv[b], out=nn[c])
+            np.multiply(su[b], sv[a_], out=t)
+            np.subtract(nn[c], t, out=nn[c])
             if c == 0:
-                np.multiply(nn[..., 0], nn[..., 0], out=s)
+                np.multiply(nn[0], nn[0], out=s)
             else:
-                np.multiply(nn[..., c], nn[..., c], out=t)
+                np.multiply(nn[c], nn[c], out=t)
                 s += t
         np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
         np.sqrt(s, out=s)
         np.divide(1.0, s, out=s)
-        nn *= s[..., None]
-        _transpose_into(nn.reshape(n, nf * 3), out[1], n, nf, rec)
+        for c in range(3):
+            nn[c] *= s
+            _coordinate_into(nn[c], out[1], c)
         return out
 
     def _separable(self, dt: np.dtype) -> dict:
@@ -291,12 +296,11 @@ class Tessellation:
             nu, nv = self.net_shape
             nvs = self.shape[1]
             n = self.n_points
-            c = nf * 3
-            ws = {"x": np.empty((nu * nv, c), dt), "a": np.empty((nu * nvs, c), dt),
-                  "d": np.empty((nu * nvs, c), dt), "p": np.empty((n, c), dt),
-                  "su": np.empty((n, c), dt), "sv": np.empty((n, c), dt),
-                  "n": np.empty((n, nf, 3), dt), "t": np.empty((n, nf), dt),
-                  "s": np.empty((n, nf), dt), "fold": np.empty(((n + 1) // 2, c), dt)}
+            ws = {"x": np.empty((3, nu * nv, nf), dt), "a": np.empty((3, nu * nvs, nf), dt),
+                  "d": np.empty((3, nu * nvs, nf), dt), "p": np.empty((3, n, nf), dt),
+                  "su": np.empty((3, n, nf), dt), "sv": np.empty((3, n, nf), dt),
+                  "n": np.empty((3, n, nf), dt), "t": np.empty((n, nf), dt),
+                  "s": np.empty((n, nf), dt), "fold": np.empty(((n + 1) // 2, nf), dt)}
             self._cache[key] = ws
         return ws
 
@@ -466,13 +470,9 @@ def _fold(op: np.ufunc, a: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     return cur[0]
 
 
-def _transpose_into(src: np.ndarray, dst: np.ndarray, n: int, nf: int, rec: np.dtype) -> None:
-    """``dst (nf, n, 3) = src (n, nf * 3)`` regrouped by frame (copying whole 3-vectors)."""
-    d = dst.reshape(nf, n, 3)
-    if d.flags.c_contiguous and d.dtype == src.dtype:
-        d.view(rec).reshape(nf, n)[...] = src.view(rec).reshape(n, nf).T
-    else:
-        d[...] = src.reshape(n, nf, 3).transpose(1, 0, 2)
+def _coordinate_into(src: np.ndarray, dst: np.ndarray, c: int) -> None:
+    """``dst[f, i, c] = src[i, f]``: one coordinate ``(n, nf)`` into frame-major ``(nf, n, 3)``."""
+    np.copyto(dst[:, :, c], src.T)
 
 
 def _run(products: list) -> None:
