@@ -8,7 +8,8 @@ In one run:
 - bake the 2400 frames with 2 workers -> ``workers2_speedup``;
 - with ``--memory``, the peak RSS of ``lw bake`` subprocesses for 1,000 and 10,000 frames
   (``--memory-samples`` vertices per patch, default 8).
-Also the CPU time of this process for the 240-frame bake and the floor (``*_cpu_*``: less
+Also the evaluation alone (``eval_ms_per_frame``: computing the floor's arrays, no USD), the
+CPU time of this process for the 240-frame bake and the floor (``*_cpu_*``: less
 disturbed by other work on a shared machine than wall time) and the 1-minute load average at
 the start. Last line: one JSON object.
 
@@ -79,7 +80,10 @@ def _floor(head, anim, folder: Path, first: int, last: int) -> float:
 
     spec = bake.BakeSpec(str(head), (str(anim),), (first, last), 24.0, "mesh", None,
                          "floor", str(folder))
+    list(bake.compute_chunk(spec, first, last))                    # the job (animation read)
+    t = time.perf_counter()
     blocks = list(bake.compute_chunk(spec, first, last))
+    _EVAL.append(time.perf_counter() - t)
     data = ChunkData(np.concatenate([b.frames for b in blocks]),
                      np.concatenate([b.points for b in blocks]),
                      np.concatenate([b.normals for b in blocks]),
@@ -96,6 +100,7 @@ def _floor(head, anim, folder: Path, first: int, last: int) -> float:
 
 
 _FLOOR_CPU: list = []
+_EVAL: list = []           # wall seconds of the evaluation alone (the floor's arrays)
 
 
 def _peak_rss_mb(cmd: list[str]) -> float:
@@ -130,6 +135,7 @@ def main(argv=None) -> int:
         result = {
             "bake_ms_per_frame": round(t240 / 240 * 1e3, 3),
             "floor_ms_per_frame": round(floor / 240 * 1e3, 3),
+            "eval_ms_per_frame": round(_EVAL[-1] / 240 * 1e3, 3),
             "ratio": round(t240 / floor, 3),
             "frames_240_s": round(t240, 3),
             "frames_2400_s": round(t2400, 3),
