@@ -11,15 +11,17 @@ In one run:
 Also the evaluation alone (``eval_ms_per_frame``: computing the floor's arrays, no USD), the
 CPU time of this process for the 240-frame bake and the floor (``*_cpu_*``: less
 disturbed by other work on a shared machine than wall time) and the 1-minute load average at
-the start. Last line: one JSON object.
+the start. Every figure is the best of ``--repeat`` runs (default 2), interleaved, each on
+fresh files deleted after it. Last line: one JSON object.
 
-    python bench/bake.py [--json-out bench/results/bake.json] [--memory]
+    python bench/bake.py [--json-out bench/results/bake.json] [--memory] [--repeat N]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -96,11 +98,22 @@ def _floor(head, anim, folder: Path, first: int, last: int) -> float:
     write_floor_layer(folder / "floor.usdc", data)
     dt = time.perf_counter() - t
     _FLOOR_CPU.append(time.process_time() - c)
+    (folder / "floor.usdc").unlink()
     return dt
 
 
 _FLOOR_CPU: list = []
 _EVAL: list = []           # wall seconds of the evaluation alone (the floor's arrays)
+
+
+def _chunks(out: Path) -> Path:
+    return out.with_name(out.stem + ".chunks")
+
+
+def _remove(out: Path) -> None:
+    """Delete a shot and its chunk folder."""
+    shutil.rmtree(_chunks(out), ignore_errors=True)
+    out.unlink(missing_ok=True)
 
 
 def _peak_rss_mb(cmd: list[str]) -> float:
@@ -117,25 +130,38 @@ def main(argv=None) -> int:
     ap.add_argument("--json-out", default=None)
     ap.add_argument("--memory", action="store_true", help="also measure 1k vs 10k frames RSS")
     ap.add_argument("--memory-samples", type=int, default=8)
-    ap.add_argument("--keep", help="keep the outputs in this folder")
+    ap.add_argument("--keep", help="keep the inputs in this folder")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per figure (best is kept)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(dir=args.keep) as tmp:
         folder = Path(tmp)
         head, anim10 = _inputs(folder, 10.0)        # 241 frames
         _, anim100 = _inputs(folder, 100.0)         # 2401 frames
         _bake(head, anim10, folder / "warm.usd", "--frames", "0:23")       # imports, caches
+        _remove(folder / "warm.usd")
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-        cpu240: list = []
-        t240 = _bake(head, anim10, folder / "s240.usd", "--frames", "0:239", cpu=cpu240)
-        floor = _floor(head, anim10, folder, 0, 239)
-        t2400 = _bake(head, anim100, folder / "s2400.usd", "--frames", "0:2399")
-        t2400w = _bake(head, anim100, folder / "s2400w.usd", "--frames", "0:2399",
-                       "--workers", "2")
-        size = sum(p.stat().st_size for p in (folder / "s240.chunks").glob("*.usdc"))
+        # each figure is the best of --repeat runs, interleaved (bake, floor, bake, floor, ...),
+        # every run writing fresh files that are deleted after it (resume would reuse them)
+        t240s, cpu240, floors, t2400s, t2400ws = [], [], [], [], []
+        for r in range(args.repeat):
+            out = folder / f"s240_{r}.usd"
+            t240s.append(_bake(head, anim10, out, "--frames", "0:239", cpu=cpu240))
+            if r == 0:
+                size = sum(p.stat().st_size for p in _chunks(out).glob("*.usdc"))
+            _remove(out)
+            floors.append(_floor(head, anim10, folder, 0, 239))
+        for r in range(args.repeat):
+            for w, times in (("1", t2400s), ("2", t2400ws)):
+                out = folder / f"s2400_w{w}_{r}.usd"
+                times.append(_bake(head, anim100, out, "--frames", "0:2399", "--workers", w))
+                _remove(out)
+        best = int(np.argmin(t240s))
+        t240, floor = t240s[best], min(floors)
+        t2400, t2400w = min(t2400s), min(t2400ws)
         result = {
             "bake_ms_per_frame": round(t240 / 240 * 1e3, 3),
             "floor_ms_per_frame": round(floor / 240 * 1e3, 3),
-            "eval_ms_per_frame": round(_EVAL[-1] / 240 * 1e3, 3),
+            "eval_ms_per_frame": round(min(_EVAL) / 240 * 1e3, 3),
             "ratio": round(t240 / floor, 3),
             "frames_240_s": round(t240, 3),
             "frames_2400_s": round(t2400, 3),
@@ -144,9 +170,10 @@ def main(argv=None) -> int:
             "shot_240_mb": round(size / 2**20, 1),
             # CPU seconds of this process, all its threads (the machine is shared: CPU time is
             # less disturbed by other work than wall time)
-            "bake_cpu_ms_per_frame": round(cpu240[0] / 240 * 1e3, 3),
-            "floor_cpu_ms_per_frame": round(_FLOOR_CPU[-1] / 240 * 1e3, 3),
-            "ratio_cpu": round(cpu240[0] / _FLOOR_CPU[-1], 3),
+            "bake_cpu_ms_per_frame": round(min(cpu240) / 240 * 1e3, 3),
+            "floor_cpu_ms_per_frame": round(min(_FLOOR_CPU) / 240 * 1e3, 3),
+            "ratio_cpu": round(min(cpu240) / min(_FLOOR_CPU), 3),
+            "repeat": args.repeat,
             "loadavg_1min_at_start": None if load is None else round(load, 2),
         }
         if args.memory:
