@@ -1,7 +1,7 @@
 """``lw bake``: bake time-sampled skin points, normals and extent of a head under animation.
 
     lw bake HEAD [ANIM ...] -o SHOT [--frames A:B] [--fps N] [--form mesh|cage]
-            [--samples N] [--chunk N] [--workers N] [--scheduler ADDR] [--json] [--quiet]
+            [--samples N] [--chunk N] [--workers N|auto] [--scheduler ADDR] [--json] [--quiet]
 
 The shot's root layer sublayers the animation layers (strongest first) over the head and
 carries the baked values: inline for one chunk, else one crate file per chunk in
@@ -12,6 +12,7 @@ uninterrupted bake byte for byte, whatever the number of workers.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import os
 import sys
@@ -55,12 +56,27 @@ def _parser():
                    "(default: the head's lw:hbs:samplesPerPatch)")
     p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
                    help=f"frames per chunk file (default {DEFAULT_CHUNK})")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--workers", type=_workers, default=1, metavar="N|auto",
+                   help="local worker processes (auto: one per CPU this process may use)")
     p.add_argument("--scheduler", metavar="ADDR", help="run chunks on a Dask cluster "
                    "(needs the 'dask' extra)")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
+
+
+def _workers(text: str) -> int:
+    """``--workers``: an integer, or ``auto`` for the CPUs this process may run on."""
+    if text.strip().lower() == "auto":
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:                 # not Linux
+            return max(1, os.cpu_count() or 1)
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'auto', got {text!r}"
+                                         ) from None
 
 
 def _digest(paths, extra: str) -> str:

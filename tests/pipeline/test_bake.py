@@ -145,6 +145,8 @@ def test_dask_local_cluster_gives_identical_bytes(small_shot_inputs, tmp_path):
     (("--frames", "5:2"), "A <= B"),
     (("--frames", "x"), "--frames"),
     (("--chunk", "0"), "--chunk"),
+    (("--workers", "0"), "--workers"),
+    (("--workers", "many"), "--workers"),
     (("--samples", "0"), "--samples"),
     (("--scheduler", "tcp://127.0.0.1:1"), "scheduler"),
 ])
@@ -153,6 +155,17 @@ def test_bad_bake_arguments(small_shot_inputs, tmp_path, capsys, extra, needle):
     assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "x.usd"), *extra]) == 2
     assert needle in capsys.readouterr().err
     assert not (tmp_path / "x.usd").exists()
+
+
+def test_workers_auto_is_one_per_usable_cpu():
+    import os
+
+    from pipeline import bake
+
+    args = bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "auto"])
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert args.workers == cpus >= 1
+    assert bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "3"]).workers == 3
 
 
 def test_refuses_to_overwrite_an_input(small_shot_inputs, capsys):
