@@ -472,7 +472,8 @@ def _fold(op: np.ufunc, a: np.ndarray, tmp: np.ndarray) -> np.ndarray:
 
 def _coordinate_into(src: np.ndarray, dst: np.ndarray, c: int) -> None:
     """``dst[f, i, c] = src[i, f]``: one coordinate ``(n, nf)`` into frame-major ``(nf, n, 3)``."""
-    np.copyto(dst[:, :, c], src.T)
+    n, nf = src.shape
+    np.copyto(dst.reshape(nf, n, 3)[:, :, c], src.T)
 
 
 def _run(products: list) -> None:
