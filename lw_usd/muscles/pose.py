@@ -38,6 +38,7 @@ __all__ = [
     "JAW_FORWARD_REFERENCE_DEG",
     "bone_corrections",
     "bone_hook",
+    "pose_levels",
     "axis_angle_matrices",
     "euler_matrices",
     "pose_base_points",
@@ -225,15 +226,47 @@ def _bone_levels(bones: Bones, ops: LevelOperators, level: int):
     return got
 
 
+def pose_levels(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
+                level: int = BONE_LEVEL) -> list[np.ndarray]:
+    """The rigidly posed levels ``0 .. level``: each level's neutral net posed vertex by
+    vertex with that level's (refined) bone weights.
+
+    Returns
+    -------
+    list of ``level + 1`` arrays ``(F, n_k, 3)`` float64 (flat nets; level 0 is
+    :func:`pose_base_points` of the base points). Frames with no pose get the neutral nets.
+    """
+    jaw, neck, _ = _frames_of(jaw_deg, neck_deg)
+    level = min(int(level), ops.levels - 1)
+    return _posed(bones, ops, jaw, neck, level)[1]
+
+
+def _posed(bones: Bones, ops: LevelOperators, jaw: np.ndarray, neck: np.ndarray, level: int):
+    """``(posed frames mask, posed levels, posed levels of the posed frames only)``."""
+    nf = len(jaw)
+    nets, wj, wn = _bone_levels(bones, ops, level)
+    posed = (jaw != 0.0) | np.any(neck != 0.0, axis=1)
+    out = [np.broadcast_to(nets[k], (nf, *nets[k].shape)).copy() for k in range(level + 1)]
+    only = []
+    if posed.any():
+        jp, npd = jaw[posed], neck[posed]
+        for k in range(level + 1):
+            cur = _pose_points(bones, nets[k], wj[k], wn[k], jp, npd)
+            out[k][posed] = cur
+            only.append(cur)
+    return posed, out, only
+
+
 def bone_corrections(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
                      level: int = BONE_LEVEL) -> list[np.ndarray]:
     """What the levels ``1 .. level`` of a push-down of the posed level-0 net must add.
 
     Level ``k`` of the pose is the neutral level-``k`` net posed vertex by vertex with the
-    refined bone weights; the correction is that minus the push-down step (refinement plus
-    the level-``k`` offsets) of the posed level ``k - 1``. So ``refine(X_{k-1}) + C_k`` is the
-    rigidly posed level ``k`` when level ``k - 1`` is, and muscle displacements of coarser
-    levels are refined on top. Frames with no pose get exact zeros.
+    refined bone weights (:func:`pose_levels`); the correction is that minus the push-down
+    step (refinement plus the level-``k`` offsets) of the posed level ``k - 1``. So
+    ``refine(X_{k-1}) + C_k`` is the rigidly posed level ``k`` when level ``k - 1`` is, and
+    muscle displacements of coarser levels are refined on top. Frames with no pose get exact
+    zeros.
 
     Returns
     -------
@@ -243,20 +276,19 @@ def bone_corrections(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=No
     jaw, neck, _ = _frames_of(jaw_deg, neck_deg)
     nf = len(jaw)
     level = min(int(level), ops.levels - 1)
-    nets, wj, wn = _bone_levels(bones, ops, level)
-    posed = (jaw != 0.0) | np.any(neck != 0.0, axis=1)
+    nets = _bone_levels(bones, ops, level)[0]
     out = [np.zeros((nf, len(nets[k]), 3)) for k in range(level + 1)]
-    if not posed.any() or level < 1:
+    if level < 1:
         return out
-    jp, npd = jaw[posed], neck[posed]
-    m = len(jp)
-    prev = _pose_points(bones, nets[0], wj[0], wn[0], jp, npd)
+    posed, _, only = _posed(bones, ops, jaw, neck, level)
+    if not posed.any():
+        return out
+    m = int(posed.sum())
     for k in range(1, level + 1):
-        cur = _pose_points(bones, nets[k], wj[k], wn[k], jp, npd)
+        prev, cur = only[k - 1], only[k]
         x = np.ascontiguousarray(prev.transpose(1, 0, 2)).reshape(len(nets[k - 1]), m * 3)
         ref = refine_level(ops, k, x, m, single_fast=False)
         out[k][posed] = cur - ref.reshape(len(nets[k]), m, 3).transpose(1, 0, 2)
-        prev = cur
     return out
 
 

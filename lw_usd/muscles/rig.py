@@ -4,13 +4,14 @@ Per frame (vectorized over a batch of frames, no Python loop over vertices):
 
 1. pose the level-0 control vertices (:func:`lw_usd.muscles.pose.pose_base_points`);
 2. for k = 0 .. L-1: refine level k-1, add the level-k offsets in the frames of the (posed,
-   contracted) level k-1 surface (on the levels up to ``BONE_LEVEL`` add the bone correction
-   of :func:`lw_usd.muscles.pose.bone_corrections`, so those levels are posed rigidly with
-   the refined bone weights), then apply the level-k muscles: every muscle is evaluated at
-   the nodes of its level's control vertices (surface points and frames of the *current*
-   level-k surface there), its ends are the current surface points of their levels, and the
-   displacements of all muscles of the level are combined by the interaction rule and added to
-   the control vertices;
+   contracted) level k-1 surface (the levels up to ``BONE_LEVEL`` are posed rigidly with the
+   refined bone weights: when no muscle acts below them they are the posed neutral nets of
+   :func:`lw_usd.muscles.pose.pose_levels`, else the refined levels plus the corrections of
+   :func:`lw_usd.muscles.pose.bone_corrections`), then apply the level-k muscles: every
+   muscle is evaluated at the nodes of its level's control vertices (surface points and
+   frames of the *current* level-k surface there), its ends are the current surface points of
+   their levels, and the displacements of all muscles of the level are combined by the
+   interaction rule and added to the control vertices;
 3. the finest net is returned (or tessellated).
 
 Nets are point-major, ``(n_k, F * 3)``: the frames of a batch side by side, so every sparse
@@ -57,7 +58,14 @@ from lw_usd.muscles.contract import (
 )
 from lw_usd.muscles.fields import MuscleField, make_field
 from lw_usd.muscles.model import Muscle
-from lw_usd.muscles.pose import bone_corrections, bone_hook, pose_base_points, pose_eyes
+from lw_usd.muscles.pose import (
+    BONE_LEVEL,
+    bone_corrections,
+    bone_hook,
+    pose_base_points,
+    pose_eyes,
+    pose_levels,
+)
 
 __all__ = [
     "MuscleWarning",
@@ -178,6 +186,26 @@ class MuscleRig:
         neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
         return bone_corrections(self.bones, self.operators, jaw_a, neck_a.reshape(-1, 3))
 
+    def _bone_pose(self, jaw, neck) -> tuple[str, list[np.ndarray]] | None:
+        """How the push-down poses the bone levels ``1 .. BONE_LEVEL`` (None without bones).
+
+        ``("posed", levels)``: no muscle acts below them, so they are the rigidly posed neutral
+        nets themselves (:func:`~lw_usd.muscles.pose.pose_levels`; exactly what a push-down
+        plus the bone corrections gives, without refining them); else ``("corr", corrections)``
+        (:func:`~lw_usd.muscles.pose.bone_corrections`) added to the refined levels, so the
+        displacements of muscles below are refined on top. The choice is the rig's, never the
+        batch's, so a frame's values do not depend on the frames evaluated with it.
+        """
+        if self.bones is None:
+            return None
+        jaw_a = np.atleast_1d(np.asarray(0.0 if jaw is None else jaw, dtype=np.float64))
+        neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
+        neck_a = neck_a.reshape(-1, 3)
+        top = min(BONE_LEVEL, self.surface.levels - 1)
+        if all(m.level >= top for m in self.muscles):
+            return "posed", pose_levels(self.bones, self.operators, jaw_a, neck_a, level=top)
+        return "corr", bone_corrections(self.bones, self.operators, jaw_a, neck_a, level=top)
+
     def eye_transforms(self, gaze=None, neck=None) -> np.ndarray:
         """Per-eye 4x4 transforms ``(F, 2, 4, 4)`` (see :func:`pose_eyes`)."""
         if self.bones is None:
@@ -228,7 +256,7 @@ class MuscleRig:
         target = out.reshape(nf, *out.shape[-3:]) if out is not None else None
         nets = self._run(np.broadcast_to(base, (nf, *base.shape[1:])),
                          np.broadcast_to(act, (nf, act.shape[1])), target, all_levels,
-                         self.bone_corrections(jaw, neck))
+                         self._bone_pose(jaw, neck))
         if not single:
             if out is not None:
                 return nets[:-1] + [out] if all_levels else out
@@ -255,9 +283,9 @@ class MuscleRig:
         then the muscles.
 
         ``push_down(rig.operators, rig.pose(jaw, neck), hook=rig.muscle_hook(a, jaw, neck))``
-        gives the same nets as ``rig.evaluate(a, jaw, neck, all_levels=True)`` (slower: it
-        allocates). The hook must see the levels in order 0, 1, ... (as ``push_down`` calls
-        it).
+        gives the same nets as ``rig.evaluate(a, jaw, neck, all_levels=True)`` to rounding
+        (slower: it allocates). The hook must see the levels in order 0, 1, ... (as
+        ``push_down`` calls it).
         """
         act, _ = self._activations(activations)
         seen: dict[int, np.ndarray] = {}
@@ -303,10 +331,10 @@ class MuscleRig:
         if len(base) not in (1, nf) or len(act) not in (1, nf):
             raise MuscleError(f"activations ({len(act)} frames) and pose ({len(base)} frames) "
                               "disagree")
-        corr = self.bone_corrections(np.asarray(jaw, dtype=np.float64).reshape(-1),
-                                     np.asarray(neck, dtype=np.float64).reshape(-1, 3))
+        bone = self._bone_pose(np.asarray(jaw, dtype=np.float64).reshape(-1),
+                               np.asarray(neck, dtype=np.float64).reshape(-1, 3))
         return self._push(np.broadcast_to(base, (nf, *base.shape[1:])),
-                          np.broadcast_to(act, (nf, act.shape[1])), corr)[-1]
+                          np.broadcast_to(act, (nf, act.shape[1])), bone)[-1]
 
     # ----------------------------------------------------------------- internals
     def _workspace(self, nf: int) -> dict:
@@ -329,14 +357,16 @@ class MuscleRig:
         return ws
 
     def _push(self, base: np.ndarray, act: np.ndarray,
-              corr: Sequence[np.ndarray] | None = None) -> list[np.ndarray]:
+              bone: tuple[str, Sequence[np.ndarray]] | None = None) -> list[np.ndarray]:
         """Every level's net of a batch, point-major ``(n_k, F * 3)`` (workspace arrays).
 
         Level 0 is posed, then each level is refined with its offsets
-        (:func:`lw_usd.hbspline.refine_level`, the push-down of the hierarchy itself), gets
-        its bone correction ``corr[k]`` (``(F or 1, n_k, 3)``, from :meth:`bone_corrections`;
-        None: the level-0 pose only) and is moved by its muscles. Every frame takes the
-        batched arithmetic, so a frame's values do not depend on the frames evaluated with it.
+        (:func:`lw_usd.hbspline.refine_level`, the push-down of the hierarchy itself) and moved
+        by its muscles. ``bone`` (from :meth:`_bone_pose`; arrays ``(F or 1, n_k, 3)``) poses
+        the bone levels: ``("posed", levels)`` replaces them by the posed nets,
+        ``("corr", corrections)`` adds the corrections to the refined levels; None: the
+        level-0 pose only. Every frame takes the batched arithmetic, so a frame's values do
+        not depend on the frames evaluated with it.
         """
         hs = self.surface
         ops = self.operators
@@ -346,19 +376,24 @@ class MuscleRig:
         n0 = base.shape[1] * base.shape[2]
         xs[0].reshape(n0, nf, 3)[...] = base.reshape(nf, n0, 3).transpose(1, 0, 2)
         self._apply_muscles(0, xs, act, ws)
+        kind, arrays = bone if bone is not None else (None, ())
         for k in range(1, hs.levels):
-            refine_level(ops, k, xs[k - 1], nf, out=xs[k], single_fast=False)
-            if corr is not None and k < len(corr):
-                n = xs[k].shape[0]
-                xs[k].reshape(n, nf, 3)[...] += np.broadcast_to(corr[k], (nf, n, 3)).transpose(
-                    1, 0, 2)
+            n = xs[k].shape[0]
+            if kind == "posed" and k < len(arrays):
+                xs[k].reshape(n, nf, 3)[...] = np.broadcast_to(
+                    arrays[k], (nf, n, 3)).transpose(1, 0, 2)
+            else:
+                refine_level(ops, k, xs[k - 1], nf, out=xs[k], single_fast=False)
+                if kind == "corr" and k < len(arrays):
+                    xs[k].reshape(n, nf, 3)[...] += np.broadcast_to(
+                        arrays[k], (nf, n, 3)).transpose(1, 0, 2)
             self._apply_muscles(k, xs, act, ws)
         return xs
 
-    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool, corr=None):
+    def _run(self, base: np.ndarray, act: np.ndarray, out, all_levels: bool, bone=None):
         hs = self.surface
         nf = base.shape[0]
-        xs = self._push(base, act, corr)
+        xs = self._push(base, act, bone)
         levels = range(hs.levels) if all_levels else [hs.levels - 1]
         res = []
         for k in levels:

@@ -244,7 +244,7 @@ def test_evaluate_into_a_preallocated_net():
 
 def test_bone_levels_are_posed_rigidly_with_refined_weights():
     from lw_usd.hbspline import make_operators, push_down
-    from lw_usd.muscles.pose import BONE_LEVEL, bone_corrections, bone_hook
+    from lw_usd.muscles.pose import BONE_LEVEL, bone_corrections, bone_hook, pose_levels
 
     base, hs, w = _offset_torus([1, 1, 2, 3], [[0.4, 0.0, 0.9], [0.0, 0.3, -0.6],
                                                [0.05, 0.05, 0.1], [0.0, 0.0, 0.1]])
@@ -256,12 +256,18 @@ def test_bone_levels_are_posed_rigidly_with_refined_weights():
                      hook=bone_hook(b, ops, jaw, neck))
     neutral = push_down(ops, grid=False)
     wj, wn = w.reshape(-1), np.full(w.size, 0.7)
+    posed = pose_levels(b, ops, jaw, neck)
+    assert len(posed) == BONE_LEVEL + 1
+    np.testing.assert_allclose(posed[0].reshape(2, *base.shape),
+                               pose_base_points(b, base, jaw, neck), atol=1e-12)
     for k in range(1, BONE_LEVEL + 1):
         wj, wn = ops.refine[k - 1] @ wj, ops.refine[k - 1] @ wn
         want = pose_base_points(Bones(wj.reshape(-1, 1), wn.reshape(-1, 1), b.jaw_pivot,
                                       b.jaw_axis, b.jaw_forward, b.neck_pivot, b.eye_centers),
                                 neutral[k].reshape(-1, 1, 3), jaw, neck)
         np.testing.assert_allclose(nets[k], want.reshape(2, -1, 3), atol=1e-10)
+        np.testing.assert_allclose(posed[k], want.reshape(2, -1, 3), atol=1e-12)
+        np.testing.assert_array_equal(posed[k][0], neutral[k])       # unposed frame: neutral
     corr = bone_corrections(b, ops, jaw, neck)
     assert not np.any(corr[1][0]) and np.abs(corr[1][1]).max() > 0.01   # unposed frame: zeros
     # one pose for a batch of frames (e.g. several activations under one jaw): every frame
