@@ -232,35 +232,23 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                 yield fut.result()
         return run
     if args.workers > 1 and n_jobs > 1:
-        from collections import deque
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
 
         def run(fn, jobs):
-            # ``--workers N``: this process (warm: evaluator built, memory touched) takes
-            # chunks from the front, N - 1 pool processes from the back, each kept one chunk
-            # ahead so none waits for this process to hand out work
+            # ``--workers N``: this process (warm: evaluator built, memory touched) and N - 1
+            # pool processes each claim the next chunk from a shared counter when they are
+            # free, so none idles while chunks are left and they finish within a chunk of
+            # each other; the pool reports its chunks through a queue as they are written
             ctx = get_context("spawn" if sys.platform == "darwin" else "forkserver")
-            todo = deque(jobs)
-            n_pool = min(args.workers - 1, len(todo) - 1)
+            jobs = list(jobs)
+            n_pool = min(args.workers - 1, len(jobs) - 1)
+            shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue())  # next, stop, done
             inbox = ctx.Queue() if make_job is not None else None
-            init = {} if inbox is None else {"initializer": _receive_job, "initargs": (inbox,)}
-            with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx, **init) as pool:
-                pending: set = set()
-
-                def top_up():
-                    while todo and len(pending) < 2 * n_pool:
-                        pending.add(pool.submit(fn, *todo.pop()))
-
-                def finished(block: bool):
-                    if not pending:
-                        return []
-                    done, _ = wait(pending, timeout=None if block else 0,
-                                   return_when=FIRST_COMPLETED)
-                    pending.difference_update(done)
-                    return [f.result() for f in done]
-
-                top_up()                           # the pool processes start now
+            with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
+                                     initializer=_pool_init, initargs=(inbox, *shared)) as pool:
+                futures = [pool.submit(_pool_loop, fn, jobs) for _ in range(n_pool)]
+                got = 0
                 try:
                     if inbox is not None:
                         job = None
@@ -269,15 +257,18 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                         finally:                   # None: a worker builds its own job
                             for _ in range(n_pool):
                                 inbox.put(job)
-                    while todo:
-                        yield fn(*todo.popleft())
-                        yield from finished(False)
-                        top_up()
-                    while pending:
-                        yield from finished(True)
+                    while (i := _claim(shared, len(jobs))) is not None:
+                        yield fn(*jobs[i])
+                        got += 1
+                        for path in _drain(shared[2], futures, block=False):
+                            got += 1
+                            yield path
+                    while got < len(jobs):         # the pool's last chunks
+                        for path in _drain(shared[2], futures, block=True):
+                            got += 1
+                            yield path
                 except BaseException:
-                    for f in pending:              # do not wait for chunks nobody will use
-                        f.cancel()
+                    shared[1].value = 1            # the pool claims no more chunks
                     raise
             if inbox is not None:
                 inbox.close()
@@ -291,11 +282,62 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
     return run
 
 
-def _receive_job(inbox) -> None:
-    """Pool initializer: wait for the parent's job (see :func:`_executor`)."""
-    job = inbox.get()
+_POOL: dict = {}
+
+
+def _pool_init(inbox, *shared) -> None:
+    """Pool initializer: keep the shared counter, stop flag and results queue, then wait for
+    the parent's job (see :func:`_executor`)."""
+    _POOL["shared"] = shared
+    job = inbox.get() if inbox is not None else None
     if job is not None:
         _install_job(*job)
+
+
+def _claim(shared, n: int) -> int | None:
+    """The index of the next chunk nobody has taken, or None (all taken, or stopped)."""
+    nxt, stop, _ = shared
+    with nxt.get_lock():
+        if stop.value or nxt.value >= n:
+            return None
+        i = nxt.value
+        nxt.value = i + 1
+    return i
+
+
+def _pool_loop(fn, jobs) -> int:
+    """A pool process: bake chunks as they are claimed, report each written path."""
+    shared = _POOL["shared"]
+    n = 0
+    while (i := _claim(shared, len(jobs))) is not None:
+        shared[2].put(fn(*jobs[i]))
+        n += 1
+    return n
+
+
+def _drain(done, futures, *, block: bool):
+    """Paths the pool reported; raises a pool process's error. ``block``: wait up to a few
+    seconds for one (a pool process's queue may deliver after its task returned)."""
+    import queue
+
+    waited = 0.0
+    while True:
+        try:
+            item = done.get(timeout=0.05) if block else done.get_nowait()
+        except queue.Empty:
+            item = None
+        if item is not None:
+            yield item
+            block = False
+            continue
+        failed = next((f for f in futures if f.done() and f.exception() is not None), None)
+        if failed is not None:
+            raise failed.exception()
+        if not block:
+            return
+        waited += 0.05
+        if waited > 10.0 and all(f.done() for f in futures):
+            raise RuntimeError("lw bake: the pool processes finished but chunks are missing")
 
 
 def run_bake(args) -> dict:

@@ -203,15 +203,15 @@ def test_preview_of_a_shot(small_shot_inputs, tmp_path):
 
 
 def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
-    """The pool takes chunks from the back, this process from the front: a bake stopped with
-    some chunks done by either resumes to the same bytes."""
+    """The pool and this process claim chunks from one counter: a bake stopped with some
+    chunks done by either resumes to the same bytes."""
     head, anim = small_shot_inputs
     (tmp_path / "ref").mkdir()
     (tmp_path / "run").mkdir()
     _bake(head, anim, tmp_path / "ref" / "shot.usd", "--chunk", "1")
     _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "2")
     chunks = sorted((tmp_path / "run" / "shot.chunks").glob("chunk_*.usdc"))
-    for p in (chunks[0], chunks[-1], chunks[3]):   # made by this process, by the pool, either
+    for p in (chunks[0], chunks[-1], chunks[3]):   # whichever process made them
         p.unlink()
     _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "3")
     assert _tree_bytes(tmp_path / "ref") == _tree_bytes(tmp_path / "run")
