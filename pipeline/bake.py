@@ -243,7 +243,9 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
             ctx = get_context("spawn" if sys.platform == "darwin" else "forkserver")
             jobs = list(jobs)
             n_pool = min(args.workers - 1, len(jobs) - 1)
-            shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue())  # next, stop, done
+            # next chunk, stop flag, reports, and this process (a pool process stops claiming
+            # when it is gone, e.g. killed: no orphan goes on baking)
+            shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue(), os.getpid())
             inbox = ctx.Queue() if make_job is not None else None
             with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
                                      initializer=_pool_init, initargs=(inbox, *shared)) as pool:
@@ -289,14 +291,39 @@ def _pool_init(inbox, *shared) -> None:
     """Pool initializer: keep the shared counter, stop flag and results queue, then wait for
     the parent's job (see :func:`_executor`)."""
     _POOL["shared"] = shared
+    _watch_owner(shared[3])
     job = inbox.get() if inbox is not None else None
     if job is not None:
         _install_job(*job)
 
 
+def _owner_alive(owner: int) -> bool:
+    try:
+        os.kill(owner, 0)
+    except (ProcessLookupError, PermissionError):   # gone (or its pid reused by another user)
+        return False
+    return True
+
+
+def _watch_owner(owner: int, every: float = 1.0) -> None:
+    """End this pool process soon after the bake's own process is gone (killed with -9, say):
+    a process pool's workers otherwise wait on their task queue forever."""
+    import threading
+
+    def watch():
+        while _owner_alive(owner):
+            time.sleep(every)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lw-bake-owner", daemon=True).start()
+
+
 def _claim(shared, n: int) -> int | None:
-    """The index of the next chunk nobody has taken, or None (all taken, or stopped)."""
-    nxt, stop, _ = shared
+    """The index of the next chunk nobody has taken, or None (all taken, stopped, or the bake's
+    own process is gone)."""
+    nxt, stop, _, owner = shared
+    if not _owner_alive(owner):
+        return None
     with nxt.get_lock():
         if stop.value or nxt.value >= n:
             return None

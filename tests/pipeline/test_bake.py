@@ -232,3 +232,36 @@ def test_a_failing_parent_job_does_not_hang_the_pool(small_shot_inputs, tmp_path
                                       "--chunk", "2", "--workers", "2", "--quiet"])
     with pytest.raises(RuntimeError, match="no job here"):
         bake.run_bake(args)
+
+
+def test_pool_processes_stop_when_the_bake_is_killed(tmp_path):
+    """kill -9 of ``lw bake --workers 2``: its pool process bakes no further chunks and exits
+    (a process pool's worker would otherwise go on claiming chunks, then wait forever)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from usd_fixtures import make_small_head, make_small_performance
+
+    from lw_usd.usd import write_animation, write_head
+
+    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
+    write_head(make_small_head(samples_per_patch=6), head)
+    write_animation(make_small_performance(3000), anim)
+    chunks = tmp_path / "shot.chunks"
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
+                          str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "2",
+                          "--quiet"], stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(chunks.glob("chunk_*.usdc"))) < 6:        # both processes at work
+            assert p.poll() is None and time.monotonic() < deadline, "bake ended too early"
+            time.sleep(0.05)
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    time.sleep(2.5)                           # the pool's watch notices within ~1 s
+    settled = len(list(chunks.glob("chunk_*.usdc")))
+    time.sleep(2.0)
+    assert len(list(chunks.glob("chunk_*.usdc"))) == settled < 600
