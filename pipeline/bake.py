@@ -442,6 +442,10 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         for stale in chunk_dir.glob("chunk_*.usdc"):
             if stale.name not in keep:
                 stale.unlink()
+        from lw_usd.usd.stage_io import stale_temporaries
+
+        for left in stale_temporaries(chunk_dir, "chunk_*"):    # from a killed bake
+            left.unlink(missing_ok=True)
         data = None
     import numpy as np
 

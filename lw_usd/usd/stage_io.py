@@ -39,6 +39,7 @@ __all__ = [
     "make_stage",
     "save_stage",
     "pin_stage",
+    "stale_temporaries",
 ]
 
 PathOrStage = str | os.PathLike | Usd.Stage
@@ -207,7 +208,10 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         raise OutputError(f"@{target}@: the folder {target.parent} does not exist")
     if target.is_dir():
         raise OutputError(f"@{target}@: expected a file path, got a directory")
-    tmp = target.with_name(f".{target.stem}.{secrets.token_hex(6)}.tmp{target.suffix}")
+    # the writer's pid in the name: a folder's owner can tell a killed writer's leftover
+    # (``.NAME.PID-HEX.tmp.EXT``) from a file being written (see :func:`stale_temporaries`)
+    tmp = target.with_name(f".{target.stem}.{os.getpid()}-{secrets.token_hex(6)}.tmp"
+                           f"{target.suffix}")
     try:
         with tf_errors(str(target), OutputError):
             if not layer.Export(os.fspath(tmp)):
@@ -223,6 +227,23 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         with tf_errors(str(target), OutputError):
             existing.Reload(True)
     return target
+
+
+def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:
+    """Temporary files :func:`save_layer` left in ``folder`` for targets matching ``pattern``
+    whose writer process is gone (killed mid-write); a live writer's files are not listed."""
+    out = []
+    for p in Path(os.fspath(folder)).glob(f".{pattern}.*.tmp.*"):
+        pid_part = p.name.split(".")[-3].split("-")[0]
+        if not pid_part.isdigit():
+            continue
+        try:
+            os.kill(int(pid_part), 0)
+        except ProcessLookupError:
+            out.append(p)
+        except PermissionError:
+            pass
+    return sorted(out)
 
 
 def pin_stage(obj, stage: Usd.Stage):

@@ -110,10 +110,22 @@ def test_resume_recomputes_only_missing_or_damaged_chunks(small_shot_inputs, tmp
     chunks[0].unlink()                                           # killed before writing
     chunks[2].write_bytes(chunks[2].read_bytes()[:100])         # damaged
     (out / "shot.usd").unlink()
+    # a writer killed mid-save leaves its temporary file (named with its pid); a live one's stays
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    dead = out / "shot.chunks" / f".{chunks[1].stem}.{gone}-0a1b2c.tmp.usdc"
+    live = out / "shot.chunks" / f".{chunks[1].stem}.{os.getpid()}-0a1b2c.tmp.usdc"
+    for p in (dead, live):
+        p.write_bytes(b"partial")
     assert main(["bake", str(head), str(anim), "-o", str(out / "shot.usd"), "--chunk", "2",
                  "--json", "--quiet"]) == 0
     summary = capsys.readouterr().out
     assert '"chunks_reused": 2' in summary
+    assert not dead.exists() and live.exists()
+    live.unlink()
     assert _tree_bytes(ref) == _tree_bytes(out)
 
 
