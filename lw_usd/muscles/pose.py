@@ -238,23 +238,25 @@ def pose_levels(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *
     """
     jaw, neck, _ = _frames_of(jaw_deg, neck_deg)
     level = min(int(level), ops.levels - 1)
-    return _posed(bones, ops, jaw, neck, level)[1]
+    nets = _bone_levels(bones, ops, level)[0]
+    posed, cur = _posed(bones, ops, jaw, neck, level)
+    if posed.all():
+        return cur
+    out = [np.broadcast_to(n, (len(jaw), *n.shape)).copy() for n in nets]
+    for o, c in zip(out, cur):
+        o[posed] = c
+    return out
 
 
 def _posed(bones: Bones, ops: LevelOperators, jaw: np.ndarray, neck: np.ndarray, level: int):
-    """``(posed frames mask, posed levels, posed levels of the posed frames only)``."""
-    nf = len(jaw)
+    """``(mask of the frames with a pose, levels 0..level posed for those frames only)``."""
     nets, wj, wn = _bone_levels(bones, ops, level)
     posed = (jaw != 0.0) | np.any(neck != 0.0, axis=1)
-    out = [np.broadcast_to(nets[k], (nf, *nets[k].shape)).copy() for k in range(level + 1)]
-    only = []
-    if posed.any():
-        jp, npd = jaw[posed], neck[posed]
-        for k in range(level + 1):
-            cur = _pose_points(bones, nets[k], wj[k], wn[k], jp, npd)
-            out[k][posed] = cur
-            only.append(cur)
-    return posed, out, only
+    if not posed.any():
+        return posed, [n[None][:0] for n in nets]
+    jp, npd = jaw[posed], neck[posed]
+    return posed, [_pose_points(bones, nets[k], wj[k], wn[k], jp, npd)
+                   for k in range(level + 1)]
 
 
 def bone_corrections(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=None, *,
@@ -280,7 +282,7 @@ def bone_corrections(bones: Bones, ops: LevelOperators, jaw_deg=0.0, neck_deg=No
     out = [np.zeros((nf, len(nets[k]), 3)) for k in range(level + 1)]
     if level < 1:
         return out
-    posed, _, only = _posed(bones, ops, jaw, neck, level)
+    posed, only = _posed(bones, ops, jaw, neck, level)
     if not posed.any():
         return out
     m = int(posed.sum())

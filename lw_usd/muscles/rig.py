@@ -182,9 +182,7 @@ class MuscleRig:
         """Per-level bone corrections ``(F, n_k, 3)`` of the pose (None without bones)."""
         if self.bones is None:
             return None
-        jaw_a = np.atleast_1d(np.asarray(0.0 if jaw is None else jaw, dtype=np.float64))
-        neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
-        return bone_corrections(self.bones, self.operators, jaw_a, neck_a.reshape(-1, 3))
+        return bone_corrections(self.bones, self.operators, *_pose_angles(jaw, neck))
 
     def _bone_pose(self, jaw, neck) -> tuple[str, list[np.ndarray]] | None:
         """How the push-down poses the bone levels ``1 .. BONE_LEVEL`` (None without bones).
@@ -198,13 +196,9 @@ class MuscleRig:
         """
         if self.bones is None:
             return None
-        jaw_a = np.atleast_1d(np.asarray(0.0 if jaw is None else jaw, dtype=np.float64))
-        neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
-        neck_a = neck_a.reshape(-1, 3)
-        top = min(BONE_LEVEL, self.surface.levels - 1)
-        if all(m.level >= top for m in self.muscles):
-            return "posed", pose_levels(self.bones, self.operators, jaw_a, neck_a, level=top)
-        return "corr", bone_corrections(self.bones, self.operators, jaw_a, neck_a, level=top)
+        if all(m.level >= min(BONE_LEVEL, self.surface.levels - 1) for m in self.muscles):
+            return "posed", pose_levels(self.bones, self.operators, *_pose_angles(jaw, neck))
+        return "corr", self.bone_corrections(jaw, neck)
 
     def eye_transforms(self, gaze=None, neck=None) -> np.ndarray:
         """Per-eye 4x4 transforms ``(F, 2, 4, 4)`` (see :func:`pose_eyes`)."""
@@ -302,8 +296,7 @@ class MuscleRig:
 
         if self.bones is None:
             return muscles
-        return bone_hook(self.bones, self.operators, 0.0 if jaw is None else jaw,
-                         neck, then=muscles)
+        return bone_hook(self.bones, self.operators, jaw, neck, then=muscles)
 
     def influence(self, name: str) -> tuple[int, np.ndarray, np.ndarray]:
         """``(level, vertices (e,), weights (e,))`` of one muscle's area of influence."""
@@ -444,6 +437,13 @@ class MuscleRig:
                                 self.bulge_gains[plan.muscles], pws, nf)
         xk = xs[k].reshape(-1, nf, 3)
         xk[plan.vertices] += interact(d, plan.starts, pws)
+
+
+def _pose_angles(jaw, neck) -> tuple[np.ndarray, np.ndarray]:
+    """``jaw (F,)`` and ``neck (F, 3)`` degrees float64 (None: zero)."""
+    jaw_a = np.atleast_1d(np.asarray(0.0 if jaw is None else jaw, dtype=np.float64))
+    neck_a = np.asarray(np.zeros(3) if neck is None else neck, dtype=np.float64)
+    return jaw_a, neck_a.reshape(-1, 3)
 
 
 def _check_inputs(surface, muscles, bones) -> tuple[Muscle, ...]:
