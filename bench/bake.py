@@ -33,6 +33,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
+from pipeline.bake import chunk_folder  # noqa: E402
+
 
 def _inputs(folder: Path, seconds: float, samples: int | None = None):
     from dataclasses import replace
@@ -106,13 +108,9 @@ _FLOOR_CPU: list = []
 _EVAL: list = []           # wall seconds of the evaluation alone (the floor's arrays)
 
 
-def _chunks(out: Path) -> Path:
-    return out.with_name(out.stem + ".chunks")
-
-
 def _remove(out: Path) -> None:
     """Delete a shot and its chunk folder."""
-    shutil.rmtree(_chunks(out), ignore_errors=True)
+    shutil.rmtree(chunk_folder(out), ignore_errors=True)
     out.unlink(missing_ok=True)
 
 
@@ -147,7 +145,7 @@ def main(argv=None) -> int:
             out = folder / f"s240_{r}.usd"
             t240s.append(_bake(head, anim10, out, "--frames", "0:239", cpu=cpu240))
             if r == 0:
-                size = sum(p.stat().st_size for p in _chunks(out).glob("*.usdc"))
+                size = sum(p.stat().st_size for p in chunk_folder(out).glob("*.usdc"))
             _remove(out)
             floors.append(_floor(head, anim10, folder, 0, 239))
         for r in range(args.repeat):
@@ -185,8 +183,7 @@ def main(argv=None) -> int:
                 cmd = [sys.executable, "-m", "pipeline", "bake", str(small_head), str(an), "-o",
                        str(out), "--frames", f"0:{frames - 1}", "--quiet"]
                 mem[frames] = _peak_rss_mb(cmd)
-                for p in (folder / f"m{frames}.chunks").glob("*"):
-                    p.unlink()
+                _remove(out)
             result["peak_rss_mb_1k_frames"] = round(mem[1000], 1)
             result["peak_rss_mb_10k_frames"] = round(mem[10000], 1)
         emit(result, args.json_out)

@@ -93,6 +93,12 @@ def plan_chunks(first: int, last: int, chunk: int) -> list[tuple[int, int]]:
     return [(a, min(a + chunk - 1, last)) for a in range(first, last + 1, chunk)]
 
 
+def chunk_folder(out: str | os.PathLike) -> Path:
+    """The folder of a shot's chunk files: ``SHOT.chunks`` beside ``SHOT``."""
+    out = Path(out)
+    return out.with_name(out.stem + ".chunks")
+
+
 def chunk_path(spec: BakeSpec, a: int, b: int) -> Path:
     return Path(spec.chunk_dir) / f"chunk_{a:06d}_{b:06d}.usdc"
 
@@ -408,7 +414,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     extra = "|".join(map(str, (lw_usd.__version__, first, last, fps, args.form, args.samples,
                                args.chunk, len(args.anims))))
     key = _digest(inputs, extra)
-    chunk_dir = out.with_name(out.stem + ".chunks")
+    chunk_dir = chunk_folder(out)
     spec = BakeSpec(os.fspath(Path(args.head).absolute()),
                     tuple(os.fspath(Path(a).absolute()) for a in args.anims),
                     (first, last), fps, args.form, args.samples, key, os.fspath(chunk_dir))
