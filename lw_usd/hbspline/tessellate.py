@@ -11,6 +11,7 @@ available, so a re-evaluation is one sparse product per array.
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -212,8 +213,12 @@ class Tessellation:
         ``(points, normals)``, each ``(nf, n, 3)`` C-contiguous of ``dtype``; ``extent``, if
         given, ``(nf, 2, 3)``, receives each frame's bounds of the points (min, max).
 
-        All frames at once, one coordinate at a time: each coordinate of the nets is copied
-        out as ``(n_cv, nf)`` (frames side by side), the separable basis is applied as sparse
+        Where both directions are periodic (a head), the 1-D bases are stencils
+        (:class:`_Stencil`): a couple of frames at a time are copied component-major into a
+        net padded with its wrapped rows and columns, and every product is a few whole-array
+        operations on shifted slices of it, all in cache (see :meth:`_stencil_batch`).
+        Otherwise, all frames at once, one coordinate at a time: each coordinate of the nets is
+        copied out as ``(n_cv, nf)`` (frames side by side), the separable basis is applied as sparse
         products (along v, ``kron(I, B_v)``, then along u, ``kron(B_u, I)``; 13 products per
         vertex and coordinate for the points and both derivatives at the default density),
         so the normals are contiguous elementwise passes, and each coordinate is copied into
@@ -226,6 +231,10 @@ class Tessellation:
             raise SurfaceError(f"point-major nets must be C-contiguous ({nu * nv}, {nf * 3}), "
                                f"got {x.shape}")
         dt = np.dtype(dtype)
+        if self._stencils is not None:
+            for f0 in range(0, nf, _SUB):
+                self._stencil_batch(x, nf, f0, min(nf, f0 + _SUB), dt, out, extent)
+            return out
         ops = self._separable(dt)
         ws = self._batch_workspace(dt, nf)
         xc, a, p = ws["x"], ws["a"], ws["p"]                 # (3, rows, nf) each
@@ -262,6 +271,100 @@ class Tessellation:
             nn[c] *= s
             _coordinate_into(nn[c], out[1], c)
         return out
+
+    @cached_property
+    def _stencils(self) -> tuple[_Stencil, _Stencil] | None:
+        """The u and v bases as stencils, or None unless both directions are periodic."""
+        if not all(self._periodic):
+            return None
+        su = _make_stencil(self._bu[0].toarray(), self._bu[1].toarray())
+        sv = _make_stencil(np.asarray(self._bv[0]), np.asarray(self._bv[1]))
+        return None if su is None or sv is None else (su, sv)
+
+    def _stencil_batch(self, x: np.ndarray, nf: int, f0: int, f1: int, dt: np.dtype,
+                       out: tuple[np.ndarray, ...], extent: np.ndarray | None) -> None:
+        """Frames ``f0 .. f1 - 1`` of :meth:`evaluate_point_major` with the stencils.
+
+        The frames' nets are copied component-major into a padded net ``(3, b, nu + pads,
+        nv + pads)`` and its wrapped rows and columns filled; the v stencils make the
+        v-smoothed and v-differentiated nets over every padded row, the u stencils the points
+        and both derivatives. The stencils' common scales are left out of the products and the
+        points are scaled as they are written (a derivative's positive scale does not change
+        the normal). ``extent`` is the scaled min and max of the unscaled points, which is
+        exactly the bounds of the points written (rounding is monotonic).
+        """
+        nu, nv = self.net_shape
+        nus, nvs = self.shape
+        b = f1 - f0
+        ws = self._stencil_workspace(dt, b)
+        su, sv = self._stencils
+        (pu0, pu1), (pv0, pv1) = su.pad, sv.pad
+        xp = ws["xp"]
+        np.copyto(xp[:, :, pu0:pu0 + nu, pv0:pv0 + nv],
+                  x.reshape(nu, nv, nf, 3)[:, :, f0:f1].transpose(3, 2, 0, 1), casting="unsafe")
+        rows = xp[:, :, pu0:pu0 + nu]                      # wrap v, then u (corners too)
+        rows[..., :pv0] = rows[..., nv:nv + pv0]
+        rows[..., pv0 + nv:] = rows[..., pv0:pv0 + pv1]
+        xp[:, :, :pu0] = xp[:, :, nu:nu + pu0]
+        xp[:, :, pu0 + nu:] = xp[:, :, pu0:pu0 + pu1]
+        _run_ops(ws["v0"])
+        p = ws["p"]
+        _run_ops(ws["u0"])
+        k = dt.type(su.scale[0] * sv.scale[0])
+        po = out[0][f0:f1].reshape(b, nus, nvs, 3)
+        for c in range(3):
+            np.multiply(p[c], k, out=po[..., c])
+            if extent is not None:
+                flat = p[c].reshape(b, -1)
+                np.multiply(flat.min(axis=1), k, out=extent[f0:f1, 0, c])
+                np.multiply(flat.max(axis=1), k, out=extent[f0:f1, 1, c])
+        if len(out) < 2:
+            return
+        _run_ops(ws["v1"])
+        _run_ops(ws["u1"])
+        _run_ops(ws["du"])
+        pu, pv, n, t, s = ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"]
+        for a_, b_, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
+            np.multiply(pu[a_], pv[b_], out=n[c])
+            np.multiply(pu[b_], pv[a_], out=t)
+            np.subtract(n[c], t, out=n[c])
+            if c == 0:
+                np.multiply(n[0], n[0], out=s)
+            else:
+                np.multiply(n[c], n[c], out=t)
+                np.add(s, t, out=s)
+        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
+        np.sqrt(s, out=s)
+        np.divide(1.0, s, out=s)
+        no = out[1][f0:f1].reshape(b, nus, nvs, 3)
+        for c in range(3):
+            np.multiply(n[c], s, out=no[..., c])
+
+    def _stencil_workspace(self, dt: np.dtype, b: int) -> dict:
+        """Per-thread buffers and operation lists of :meth:`_stencil_batch` for ``b`` frames."""
+        key = ("sws", threading.get_ident(), dt.str, b)
+        ws = self._cache.get(key)
+        if ws is None:
+            mine = [k for k in list(self._cache) if k[0] == "sws" and k[1:3] == key[1:3]]
+            for k in mine[: max(0, len(mine) - 1)]:     # two sizes: a full batch, a remainder
+                self._cache.pop(k, None)
+            su, sv = self._stencils
+            nu, nv = self.net_shape
+            nus, nvs = self.shape
+            npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
+            ws = {"xp": np.empty((3, b, npu, npv), dt)}
+            for name in ("a", "d", "ta"):
+                ws[name] = np.empty((3, b, npu, nvs), dt)
+            for name in ("p", "su", "sv", "n", "tu"):
+                ws[name] = np.empty((3, b, nus, nvs), dt)
+            ws["t"], ws["s"] = np.empty((b, nus, nvs), dt), np.empty((b, nus, nvs), dt)
+            ws["v0"] = _stencil_ops(sv, 0, ws["xp"], ws["a"], ws["ta"], -1, dt)
+            ws["v1"] = _stencil_ops(sv, 1, ws["xp"], ws["d"], ws["ta"], -1, dt)
+            ws["u0"] = _stencil_ops(su, 0, ws["a"], ws["p"], ws["tu"], -2, dt)
+            ws["u1"] = _stencil_ops(su, 1, ws["a"], ws["su"], ws["tu"], -2, dt)
+            ws["du"] = _stencil_ops(su, 0, ws["d"], ws["sv"], ws["tu"], -2, dt)
+            self._cache[key] = ws
+        return ws
 
     def _separable(self, dt: np.dtype) -> dict:
         """The 1-D bases as sparse operators on point-major nets (cached per dtype)."""
@@ -341,6 +444,112 @@ class Tessellation:
             if not np.shares_memory(v, o):
                 o[...] = v.reshape(o.shape)
         return tuple(out[: 2 if normals else 1])
+
+
+_SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache
+
+
+@dataclass(frozen=True)
+class _Stencil:
+    """A periodic 1-D basis (``n_s`` samples of ``n_cv`` CVs) and its derivative as stencils.
+
+    Sample ``j = q * period + r`` (phase ``r``) of derivative ``d`` is ``scale * sum(coef *
+    cv[q * step + off])`` over the taps ``(off, coef)`` of ``phases[d][r]``, ``off`` indexing
+    the CV axis padded with ``pad[0]`` wrapped CVs before it and ``pad[1]`` after. With one
+    scale for every phase it is ``scale[d]``, left for the caller to apply; otherwise each
+    phase carries its own (and ``scale[d]`` is 1). At the default density of a head the samples
+    are the finest knots: taps ``(1, 4, 1)`` (scale 1/6) and ``(-1, 1)`` (scale ``1/(2h)``).
+    """
+
+    n_s: int
+    n_cv: int
+    pad: tuple[int, int]
+    period: int
+    step: int
+    phases: tuple[tuple[tuple[tuple[tuple[int, float], ...], float | None], ...], ...]
+    scale: tuple[float, float]
+
+
+def _make_stencil(b0: np.ndarray, b1: np.ndarray) -> _Stencil | None:
+    """The stencil form of a periodic basis and its derivative (dense ``(n_s, n_cv)``), or None
+    if they are not shifts of ``period`` rows by ``step`` CVs. Weights below ``1e-12`` of a
+    row's largest are zeros and the rows of a phase may differ by that much (sample parameters
+    such as ``j / 3`` are rounded)."""
+    n_s, n_cv = b0.shape
+    g = math.gcd(n_s, n_cv)
+    period, step = n_s // g, n_cv // g
+    counts = [len(range(r, n_s, period)) for r in range(period)]
+    per_deriv, lo, hi = [], 0, 0
+    for b in (b0, b1):
+        phases, rebuilt = [], np.zeros_like(b)
+        for r in range(period):
+            cols = np.flatnonzero(np.abs(b[r]) > 1e-12 * np.abs(b[r]).max())
+            if not len(cols):
+                return None
+            centre = (r * step) // period
+            rel = (cols - centre + n_cv // 2) % n_cv - n_cv // 2
+            taps = [(int(centre + rel[i]), float(b[r, cols[i]])) for i in np.argsort(rel)]
+            q = np.arange(counts[r])
+            for off, w in taps:
+                rebuilt[r + q * period, (q * step + off) % n_cv] += w
+            lo = min(lo, taps[0][0])
+            hi = max(hi, (counts[r] - 1) * step + taps[-1][0])
+            phases.append(taps)
+        if not np.allclose(rebuilt, b, rtol=0.0, atol=1e-12 * np.abs(b).max()):
+            return None
+        per_deriv.append(phases)
+    pad = (-lo, max(0, hi - (n_cv - 1)))
+    if max(pad) > n_cv:                     # a window wider than the net: not worth it
+        return None
+    out_phases, scales = [], []
+    for phases in per_deriv:
+        sc = [min(abs(w) for _, w in taps) for taps in phases]
+        common = all(x == sc[0] for x in sc)
+        out_phases.append(tuple(
+            (tuple((off + pad[0], w / s) for off, w in taps), None if common else s)
+            for taps, s in zip(phases, sc)))
+        scales.append(sc[0] if common else 1.0)
+    return _Stencil(n_s, n_cv, pad, period, step, tuple(out_phases), tuple(scales))
+
+
+def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
+                 tmp: np.ndarray, axis: int, dt: np.dtype) -> list:
+    """Operations ``(ufunc, a, b, out)`` applying ``st`` along ``axis``: ``src`` is padded
+    along it, ``dst`` and ``tmp`` have the samples. Unit coefficients are adds and subtracts;
+    a sum starts from two of them where it can (the default's points: 3 operations, a
+    derivative: 1)."""
+
+    def along(a, start, stride, count):
+        idx = [slice(None)] * a.ndim
+        idx[axis] = slice(start, start + stride * (count - 1) + 1, stride)
+        return a[tuple(idx)]
+
+    ops = []
+    for r, (taps, scale) in enumerate(st.phases[deriv]):
+        count = len(range(r, st.n_s, st.period))
+        o, t = along(dst, r, st.period, count), along(tmp, r, st.period, count)
+        terms = sorted(((along(src, off, st.step, count), c) for off, c in taps),
+                       key=lambda term: (term[1] != 1.0, term[1] != -1.0))
+        (s0, c0), rest = terms[0], terms[1:]
+        if c0 == 1.0 and rest and rest[0][1] in (1.0, -1.0):
+            s1, c1 = rest.pop(0)
+            ops.append((np.add if c1 == 1.0 else np.subtract, s0, s1, o))
+        else:
+            ops.append((np.multiply, s0, dt.type(c0), o))
+        for s, c in rest:
+            if c in (1.0, -1.0):
+                ops.append((np.add if c == 1.0 else np.subtract, o, s, o))
+            else:
+                ops.append((np.multiply, s, dt.type(c), t))
+                ops.append((np.add, o, t, o))
+        if scale is not None:
+            ops.append((np.multiply, o, dt.type(scale), o))
+    return ops
+
+
+def _run_ops(ops: list) -> None:
+    for f, a, b, o in ops:
+        f(a, b, out=o)
 
 
 @dataclass(frozen=True)

@@ -427,3 +427,41 @@ def test_tessellation_writes_through_non_contiguous_batched_outputs(torus_hs):
         for j in range(2):
             p, nn = tess.points_and_normals(nets[i, j])
             assert np.array_equal(out[0][i, j], p) and np.array_equal(out[1][i, j], nn)
+
+
+def _point_major(nets: np.ndarray) -> np.ndarray:
+    """``(F, nu, nv, 3)`` nets in the rig's point-major layout ``(nu * nv, F * 3)``."""
+    f = nets.shape[0]
+    return np.ascontiguousarray(nets.reshape(f, -1, 3).transpose(1, 0, 2).reshape(-1, f * 3))
+
+
+@pytest.mark.parametrize("periodic, samples, level, stencil", [
+    ((True, True), 5, 3, True), ((True, True), 8, 3, True), ((True, True), 3, 2, True),
+    ((True, True), 12, 2, True), ((True, False), 6, 3, False), ((False, False), 4, 2, False)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_batched_tessellation_matches_sparse_basis(periodic, samples, level, stencil, dtype):
+    """The bake's batched path: stencils on a torus (any samples per patch), sparse products
+    otherwise; points, normals and bounds against the sparse basis, frame by frame."""
+    hs = _hierarchy(periodic)
+    net = push_down(make_operators(hs))[level]
+    tess = make_tessellation(hs, samples, level=level)
+    assert (tess._stencils is not None) == stencil
+    rng = np.random.default_rng(4)
+    nets = np.stack([net + rng.normal(0.0, 0.05, net.shape) for _ in range(5)])  # odd: remainder
+    n = tess.n_points
+    pts, nrm = np.empty((5, n, 3), dtype), np.empty((5, n, 3), dtype)
+    ext = np.empty((5, 2, 3), dtype)
+    tess.evaluate_point_major(_point_major(nets), 5, (pts, nrm), dtype=dtype, extent=ext)
+    tol = 1e-10 if dtype == np.float64 else 1e-5
+    for f in range(5):
+        flat = nets[f].reshape(-1, 3)
+        ref = np.cross(tess.basis_du @ flat, tess.basis_dv @ flat)
+        ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+        assert np.abs(pts[f] - tess.basis @ flat).max() < tol * max(1.0, np.abs(flat).max())
+        assert np.abs(nrm[f] - ref).max() < (1e-9 if dtype == np.float64 else 1e-4)
+    assert np.array_equal(ext[:, 0], pts.min(axis=1)) and np.array_equal(ext[:, 1],
+                                                                          pts.max(axis=1))
+    # a frame's values do not depend on the frames batched with it
+    one = (np.empty((1, n, 3), dtype), np.empty((1, n, 3), dtype))
+    tess.evaluate_point_major(_point_major(nets[3:4]), 1, one, dtype=dtype)
+    assert np.array_equal(one[0][0], pts[3]) and np.array_equal(one[1][0], nrm[3])
