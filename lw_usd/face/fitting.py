@@ -19,17 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from lw_usd.hbspline import (
     HierarchicalSurface,
     design_matrix,
     level_bases,
-    local_frames,
     make_hierarchy,
     make_operators,
     push_down,
 )
+from lw_usd.hbspline.fit import damped_solve, store_offsets, support_max
 
 __all__ = ["HeadFitReport", "fit_head_surface"]
 
@@ -75,16 +74,6 @@ def _laplacian(nu: int, nv: int) -> sp.csr_matrix:
     cols = np.concatenate([me, *nb])
     vals = np.concatenate([np.full(me.size, 4.0), *[np.full(me.size, -1.0)] * 4])
     return sp.csr_matrix((vals, (rows, cols)), shape=(nu * nv, nu * nv))
-
-
-def _solve_points(a: sp.csr_matrix, r: np.ndarray, damping: float,
-                  smooth: sp.csr_matrix | None = None, smoothing: float = 0.0) -> np.ndarray:
-    ata = (a.T @ a).tocsc()
-    scale = max(float(ata.diagonal().mean()), 1e-30)
-    ata = ata + damping * scale * sp.identity(ata.shape[0], format="csc")
-    if smooth is not None and smoothing > 0:
-        ata = ata + (smoothing * scale) * (smooth.T @ smooth).tocsc()
-    return spla.splu(ata.tocsc()).solve(np.asarray(a.T @ r))
 
 
 def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[int, int] = (18, 4),
@@ -134,7 +123,7 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
     bases = level_bases(tuple(patch_dims), (True, True), levels)
     b0 = _design(bases, 0, uv)
     lap0 = _laplacian(bases[0][0].n_cv, bases[0][1].n_cv)
-    base = _solve_points(b0, pts, damping, lap0, base_smoothing)
+    base = damped_solve(b0, pts, damping, lap0, base_smoothing)
     base = base.reshape(bases[0][0].n_cv, bases[0][1].n_cv, 3)
     hs = make_hierarchy(base, levels=levels, periodic=(True, True))
     ops = make_operators(hs, all_active=True)
@@ -158,9 +147,7 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
             mx.pop()
             res, nrm, dn = record(k - 1, net)
         bk = _design(bases, k, uv)
-        worst = np.zeros(bk.shape[1])
-        coo = bk.tocoo()
-        np.maximum.at(worst, coo.col, (dn * w)[coo.row])
+        worst = support_max(bk, dn * w)
         act = np.flatnonzero(worst > tols[k])
         if len(act) > budgets[k]:
             act = np.sort(act[np.argsort(-worst[act], kind="stable")[: budgets[k]]])
@@ -172,12 +159,8 @@ def fit_head_surface(uv: np.ndarray, points: np.ndarray, *, patch_dims: tuple[in
                 rn = np.einsum("ij,ij->i", r, nrm[rows])[:, None] * nrm[rows]
                 r = rn + tang[rows, None] * (r - rn)
             lap = _laplacian(*hs.grid_shape(k))[:, act]
-            d = _solve_points(a[rows], r, damping, lap, float(smooth_k[k]))
-            nets = push_down(ops, hs.base_points, offsets=dense, stop=k - 1)
-            fr = local_frames(ops, k - 1, nets[k - 1]).reshape(-1, 3, 3)
-            o = np.einsum("mab,ma->mb", fr[act], d)
-            keep = np.linalg.norm(o, axis=1) > min_offset
-            dense[k][act[keep]] = o[keep]
+            d = damped_solve(a[rows], r, damping, lap, float(smooth_k[k]))
+            store_offsets(ops, hs.base_points, dense, k, act, d, min_offset)
         stored.append(int(np.count_nonzero(np.linalg.norm(dense[k], axis=1) > 0)))
         net = push_down(ops, hs.base_points, offsets=dense, stop=k)[k]
         res, nrm, dn = record(k, net)

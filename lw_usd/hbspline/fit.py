@@ -24,7 +24,8 @@ from lw_usd.hbspline.hierarchy import (
     push_down,
 )
 
-__all__ = ["FitReport", "fit_hierarchy", "sample_grid"]
+__all__ = ["FitReport", "fit_hierarchy", "sample_grid", "damped_solve", "support_max",
+           "store_offsets"]
 
 
 @dataclass(frozen=True)
@@ -63,14 +64,41 @@ def _design(bases, level: int, uv: np.ndarray) -> sp.csr_matrix:
     return design_matrix(*bases[level], uv)
 
 
-def _solve(a: sp.csr_matrix, r: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least squares ``min |a x - r|^2 + lam |x|^2`` via the normal equations."""
+def damped_solve(a: sp.csr_matrix, r: np.ndarray, damping: float,
+                 smooth: sp.csr_matrix | None = None, smoothing: float = 0.0) -> np.ndarray:
+    """Damped least squares ``min |a x - r|^2 + lam |x|^2 (+ mu |smooth x|^2)`` via the normal
+    equations, ``lam = damping * s`` and ``mu = smoothing * s`` relative to the mean diagonal
+    ``s`` of ``a^T a``; ``r`` may have several columns."""
     import scipy.sparse.linalg as spla  # here: keeps `import lw_usd.hbspline` light
 
     ata = (a.T @ a).tocsc()
-    lam = damping * max(float(ata.diagonal().mean()), 1e-30)
-    ata = ata + lam * sp.identity(ata.shape[0], format="csc")
-    return spla.splu(ata).solve(np.asarray(a.T @ r))
+    scale = max(float(ata.diagonal().mean()), 1e-30)
+    ata = ata + damping * scale * sp.identity(ata.shape[0], format="csc")
+    if smooth is not None and smoothing > 0:
+        ata = ata + (smoothing * scale) * (smooth.T @ smooth).tocsc()
+    return spla.splu(ata.tocsc()).solve(np.asarray(a.T @ r))
+
+
+def support_max(b: sp.csr_matrix, err: np.ndarray) -> np.ndarray:
+    """Per basis function (column of the design matrix ``b``), the largest ``err`` of the
+    samples in its support: a vertex whose support sees more than the tolerance is activated."""
+    worst = np.zeros(b.shape[1])
+    coo = b.tocoo()
+    np.maximum.at(worst, coo.col, err[coo.row])
+    return worst
+
+
+def store_offsets(ops, base_points: np.ndarray, offsets: list[np.ndarray], k: int,
+                  act: np.ndarray, d: np.ndarray, min_offset: float) -> int:
+    """Store world displacements ``d (m, 3)`` of the level-k vertices ``act`` as offsets in
+    the frames of the level-(k-1) surface into ``offsets[k]`` (flat ``(n_k, 3)``); offsets
+    shorter than ``min_offset`` are not stored. Returns how many were."""
+    nets = push_down(ops, base_points, offsets=offsets, stop=k - 1)
+    fr = local_frames(ops, k - 1, nets[k - 1]).reshape(-1, 3, 3)
+    o = np.einsum("mab,ma->mb", fr[act], d)
+    keep = np.linalg.norm(o, axis=1) > min_offset
+    offsets[k][act[keep]] = o[keep]
+    return int(keep.sum())
 
 
 def fit_hierarchy(target: Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray],
@@ -114,9 +142,10 @@ def fit_hierarchy(target: Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray,
         raise SurfaceError("target points must be finite")
     min_offset = tol / 10 if min_offset is None else min_offset
     b0 = _design(bases, 0, uv)
-    base = _solve(b0, pts, damping).reshape(bases[0][0].n_cv, bases[0][1].n_cv, 3)
+    base = damped_solve(b0, pts, damping).reshape(bases[0][0].n_cv, bases[0][1].n_cv, 3)
     hs = make_hierarchy(base, levels=levels, periodic=periodic)
     dense = hs.dense_offsets()
+    flat = [x.reshape(-1, 3) for x in dense]           # views: offsets are stored through them
     surf = b0 @ base.reshape(-1, 3)
     res = pts - surf
     maxe = [float(np.abs(res).max())]
@@ -126,11 +155,7 @@ def fit_hierarchy(target: Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray,
     total = 0
     for k in range(1, levels):
         bk = _design(bases, k, uv)
-        err = np.linalg.norm(res, axis=1)
-        # a vertex is activated when the residual somewhere in its support exceeds tol
-        worst = np.zeros(bk.shape[1])
-        coo = bk.tocoo()
-        np.maximum.at(worst, coo.col, err[coo.row])
+        worst = support_max(bk, np.linalg.norm(res, axis=1))
         act = np.flatnonzero(worst > tol)
         if max_offsets is not None:
             room = max(max_offsets - total, 0)
@@ -140,18 +165,10 @@ def fit_hierarchy(target: Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray,
         if len(act):
             a = bk[:, act]
             rows = np.flatnonzero(a.getnnz(axis=1))
-            d = _solve(a[rows], res[rows], damping)                 # world displacements
-            nets = push_down(ops, hs.base_points,
-                             offsets=[x.reshape(-1, 3) for x in dense], stop=k - 1)
-            fr = local_frames(ops, k - 1, nets[k - 1]).reshape(-1, 3, 3)
-            o = np.einsum("mab,ma->mb", fr[act], d)
-            keep = np.linalg.norm(o, axis=1) > min_offset
-            flat = dense[k].reshape(-1, 3)
-            flat[act[keep]] = o[keep]
-            total += int(keep.sum())
+            d = damped_solve(a[rows], res[rows], damping)          # world displacements
+            total += store_offsets(ops, hs.base_points, flat, k, act, d, min_offset)
         stored.append(int(np.count_nonzero(np.linalg.norm(dense[k], axis=-1) > 0)))
-        nets = push_down(ops, hs.base_points, offsets=[x.reshape(-1, 3) for x in dense],
-                         stop=k)
+        nets = push_down(ops, hs.base_points, offsets=flat, stop=k)
         surf = bk @ nets[k].reshape(-1, 3)
         res = pts - surf
         maxe.append(float(np.abs(res).max()))
