@@ -231,6 +231,10 @@ class Tessellation:
             raise SurfaceError(f"point-major nets must be C-contiguous ({nu * nv}, {nf * 3}), "
                                f"got {x.shape}")
         dt = np.dtype(dtype)
+        for o in out:
+            if o.shape != (nf, self.n_points, 3) or o.dtype != dt or not o.flags.c_contiguous:
+                raise SurfaceError(f"outputs must be C-contiguous ({nf}, {self.n_points}, 3) "
+                                   f"{dt}, got {o.shape} {o.dtype}")
         if self._stencils is not None:
             for f0 in range(0, nf, _SUB):
                 self._stencil_batch(x, nf, f0, min(nf, f0 + _SUB), dt, out, extent)
@@ -316,8 +320,8 @@ class Tessellation:
             np.multiply(p[c], k, out=po[..., c])
             if extent is not None:
                 flat = p[c].reshape(b, -1)
-                np.multiply(flat.min(axis=1), k, out=extent[f0:f1, 0, c])
-                np.multiply(flat.max(axis=1), k, out=extent[f0:f1, 1, c])
+                extent[f0:f1, 0, c] = flat.min(axis=1) * k        # in dt, as the points
+                extent[f0:f1, 1, c] = flat.max(axis=1) * k
         if len(out) < 2:
             return
         _run_ops(ws["v1"])

@@ -108,7 +108,10 @@ def read_attr(ctx: Context, prim: Usd.Prim, name: str, *,
                                    f"value at {_time(ctx.time)}, got none")
             return None
     out = _convert(value, expected)
-    place = ctx.at(attr if authored else prim, name)
+
+    def place() -> str:                # only when something is wrong (a head reads ~600)
+        return ctx.at(attr if authored else prim, name)
+
     if isinstance(out, np.ndarray):
         if out.dtype.kind == "f" and not np.all(np.isfinite(out)):
             if expected.isArray:
@@ -117,24 +120,24 @@ def read_attr(ctx: Context, prim: Usd.Prim, name: str, *,
                 got = f"{out[r].tolist()} at index {r}"
             else:
                 got = str(out.tolist())
-            yield NonFiniteValue(f"{place}: expected finite values, got {got}")
+            yield NonFiniteValue(f"{place()}: expected finite values, got {got}")
             return None
         if length is not None and len(out) != length:
             reason = f" ({length_reason})" if length_reason else ""
-            yield WrongLength(f"{place}: expected {length} entries{reason}, got {len(out)}")
+            yield WrongLength(f"{place()}: expected {length} entries{reason}, got {len(out)}")
             return None
     elif isinstance(out, float) and not np.isfinite(out):
-        yield NonFiniteValue(f"{place}: expected a finite value, got {out}")
+        yield NonFiniteValue(f"{place()}: expected a finite value, got {out}")
         return None
     elif length is not None and isinstance(out, list) and len(out) != length:
         reason = f" ({length_reason})" if length_reason else ""
-        yield WrongLength(f"{place}: expected {length} entries{reason}, got {len(out)}")
+        yield WrongLength(f"{place()}: expected {length} entries{reason}, got {len(out)}")
         return None
     if spec is not None and spec.allowed_tokens:
         values = out if isinstance(out, list) else [out]
         for v in values:
             if v not in spec.allowed_tokens:
-                yield UnknownToken(f"{place}: expected one of {', '.join(spec.allowed_tokens)}, "
+                yield UnknownToken(f"{place()}: expected one of {', '.join(spec.allowed_tokens)}, "
                                    f"got {v!r}")
                 return None
     return out
