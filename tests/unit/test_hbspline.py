@@ -465,3 +465,14 @@ def test_batched_tessellation_matches_sparse_basis(periodic, samples, level, ste
     one = (np.empty((1, n, 3), dtype), np.empty((1, n, 3), dtype))
     tess.evaluate_point_major(_point_major(nets[3:4]), 1, one, dtype=dtype)
     assert np.array_equal(one[0][0], pts[3]) and np.array_equal(one[1][0], nrm[3])
+
+
+def test_batched_tessellation_refuses_outputs_it_cannot_write(torus_hs):
+    tess = make_tessellation(torus_hs, 4)
+    net = push_down(make_operators(torus_hs))[-1]
+    x = _point_major(net[None])
+    n = tess.n_points
+    for bad in (np.empty((1, n, 4), np.float32)[..., :3], np.empty((1, n, 3), np.float64),
+                np.empty((2, n, 3), np.float32)):
+        with pytest.raises(SurfaceError, match="outputs must be C-contiguous"):
+            tess.evaluate_point_major(x, 1, (bad,), dtype=np.float32)
