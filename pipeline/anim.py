@@ -27,7 +27,7 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from pipeline.common import check_output, make_parser, print_json
+from pipeline.common import USD_SUFFIXES, check_output, make_parser, print_json
 
 __all__ = ["main", "build_performance"]
 
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         inputs.append(args.arkit)
     if args.audio not in (None, "auto", "none"):
         inputs.append(args.audio)
-    out = check_output(args.output, inputs)
+    out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     wav = out.with_suffix(".wav")  # 'auto' speech; compile_script refuses to overwrite inputs
     with warnings.catch_warnings(record=True) as caught:
         from lw_usd.anim.timing import AnimationWarning

@@ -20,7 +20,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.common import Progress, check_output, keep_freed_memory, make_parser, print_json
+from pipeline.common import (
+    USD_SUFFIXES,
+    Progress,
+    check_output,
+    keep_freed_memory,
+    make_parser,
+    print_json,
+)
 
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
 
@@ -385,7 +392,7 @@ def run_bake(args) -> dict:
     if args.samples is not None and args.samples < 1:
         raise UsageError(f"--samples: expected an integer >= 1, got {args.samples}")
     inputs = [args.head, *args.anims]
-    out = check_output(args.output, inputs)
+    out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     stage = _compose(args.head, args.anims)
     from lw_usd.usd.shot_io import animation_range
 

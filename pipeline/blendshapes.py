@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from pipeline.common import Progress, check_output, make_parser, print_json
+from pipeline.common import USD_SUFFIXES, Progress, check_output, make_parser, print_json
 
 __all__ = ["main", "run_blendshapes"]
 
@@ -92,7 +92,7 @@ def run_blendshapes(args) -> dict:
     if args.smoothing < 0:
         raise UsageError(f"--smoothing: expected >= 0, got {args.smoothing}")
     inputs = [args.head, *args.anim] + ([args.solve] if args.solve else [])
-    out = check_output(args.output, inputs)
+    out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     if args.report:
         check_output(args.report, inputs)
     stage = compose_layers([*args.anim, args.head])

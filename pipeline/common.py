@@ -31,8 +31,13 @@ def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = ()) -> Path:
-    """Refuse to overwrite an input and to write into a folder that does not exist."""
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *,
+                 suffixes: tuple[str, ...] | None = None) -> Path:
+    """Refuse to overwrite an input, to write into a folder that does not exist and (with
+    ``suffixes``) to write a file whose extension is not one of them."""
     out = Path(out)
     for src in inputs:
         try:
@@ -42,6 +47,9 @@ def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = ()) -
             pass
         if Path(src).resolve() == out.resolve():
             raise OutputError(f"refusing to overwrite the input @{src}@")
+    if suffixes is not None and out.suffix.lower() not in suffixes:
+        raise OutputError(f"@{out}@: expected a file name ending in {', '.join(suffixes)}, "
+                          f"got {out.suffix or 'no extension'!r}")
     parent = out.resolve().parent
     if not parent.is_dir():
         raise OutputError(f"output folder {str(parent)!r} does not exist (for @{out}@)")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 import time
 
-from pipeline.common import check_output, make_parser, print_json
+from pipeline.common import USD_SUFFIXES, check_output, make_parser, print_json
 
 __all__ = ["main"]
 
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.age is not None and not AGE_RANGE[0] <= args.age <= AGE_RANGE[1]:
         raise UsageError(f"--age: expected years in {AGE_RANGE[0]:g}..{AGE_RANGE[1]:g}, "
                          f"got {args.age:g}")
-    out = check_output(args.output)
+    out = check_output(args.output, suffixes=USD_SUFFIXES)
     t0 = time.perf_counter()
     head = build_head(args.variant)
     if args.age is not None:

@@ -36,7 +36,7 @@ from lw_usd.usd.attrs import (
 from lw_usd.usd.head_write import MUSCLES_NAME, SKIN_NAME
 from lw_usd.usd.naming import make_prim_path
 from lw_usd.usd.schema import FACE_API, MUSCLE_API, PART_API, SPLINE_API, applied_schemas
-from lw_usd.usd.stage_io import PathOrStage, layer_label, open_stage, tf_errors
+from lw_usd.usd.stage_io import PathOrStage, file_label, layer_label, open_stage, tf_errors
 
 __all__ = ["read_head", "find_heads", "find_head", "check_head", "level_grid",
            "MAX_LEVELS", "MAX_SAMPLES_PER_PATCH"]
@@ -81,7 +81,7 @@ def find_head(stage: Usd.Stage, prim_path: str | Sdf.Path | None = None) -> Usd.
     ------
     MissingPrim, WrongType, UsdError (several heads and no ``prim_path``)
     """
-    label = layer_label(stage.GetRootLayer())
+    label = file_label(stage)
     if prim_path is None:
         heads = find_heads(stage)
         if not heads:

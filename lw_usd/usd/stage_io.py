@@ -66,13 +66,18 @@ def layer_label(layer: Sdf.Layer) -> str:
 def file_label(stage: Usd.Stage, obj: Usd.Object | None = None) -> str:
     """The file to name in a message about ``obj``: the layer of its strongest opinion.
 
-    Falls back to the stage's root layer for objects without authored opinions.
+    Falls back to the stage's root layer for objects without authored opinions; for an
+    in-memory root that only sublayers files (:func:`~lw_usd.usd.shot_io.compose_layers`:
+    animation layers over a head), to its weakest sublayer, the asset.
     """
     if obj is not None:
         stack = obj.GetPropertyStack() if isinstance(obj, Usd.Property) else obj.GetPrimStack()
         if stack:
             return layer_label(stack[0].layer)
-    return layer_label(stage.GetRootLayer())
+    root = stage.GetRootLayer()
+    if root.anonymous and root.subLayerPaths:
+        return root.subLayerPaths[-1]
+    return layer_label(root)
 
 
 def tf_message(exc: Tf.ErrorException) -> str:

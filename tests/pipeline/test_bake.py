@@ -169,6 +169,21 @@ def test_bad_bake_arguments(small_shot_inputs, tmp_path, capsys, extra, needle):
     assert not (tmp_path / "x.usd").exists()
 
 
+def test_output_must_be_a_usd_file_and_the_head_a_head(small_shot_inputs, tmp_path, capsys):
+    head, anim = small_shot_inputs
+    tmp_path = tmp_path / "out"
+    tmp_path.mkdir()
+    assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "shot.txt")]) == 2
+    assert "expected a file name ending in .usd, .usda, .usdc" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+    # an animation layer given as the head: the message names that file, not the in-memory
+    # stage composed from it
+    assert main(["bake", str(anim), "-o", str(tmp_path / "shot.usd")]) == 2
+    err = capsys.readouterr().err
+    assert f"@{anim.absolute()}@: expected a prim with LwFaceAPI" in err and "anon:" not in err
+    assert not list(tmp_path.iterdir())
+
+
 def test_workers_auto_is_one_per_usable_cpu():
     import os
 
