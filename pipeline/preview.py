@@ -108,6 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     if not stage.HasAuthoredTimeCodeRange():
         start = end = 0.0
     frames = parse_frames(args.frames, start, end)
+    outside = [f for f in frames if not start - 1e-9 <= f <= end + 1e-9]
+    if outside and stage.HasAuthoredTimeCodeRange():
+        from lw_usd.errors import UsageError
+
+        shown = ", ".join(f"{f:g}" for f in outside[:3]) + (", ..." if len(outside) > 3 else "")
+        raise UsageError(f"--frames: {shown} outside the frames of @{args.shot}@ "
+                         f"({start:g}..{end:g})")
     geo = read_shot_geometry(stage, frames)
     images = render_frames(geo, view=args.view, size=size)
     written = []

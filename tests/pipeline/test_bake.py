@@ -229,6 +229,15 @@ def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     assert (tmp_path / "f.001.png").is_file() and (tmp_path / "f.003.png").is_file()
 
 
+def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
+    assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"),
+                 "--frames", "3:9"]) == 2
+    assert "--frames: 5, 6, 7, ... outside the frames of" in capsys.readouterr().err
+    assert not (tmp_path / "p.png").exists()
+
+
 def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
     """The pool and this process claim chunks from one counter: a bake stopped with some
     chunks done by either resumes to the same bytes."""
