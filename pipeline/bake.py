@@ -398,6 +398,10 @@ def run_bake(args) -> dict:
 
     rng = animation_range(args.anims)
     first, last = _frame_range(args, rng)
+    if rng and (first < rng[0] or last > rng[1]):      # handles: USD holds the end poses
+        sys.stderr.write(f"lw bake: warning: frames {first}..{last} reach past the animation's "
+                         f"{rng[0]:g}..{rng[1]:g}; frames outside it hold its first or last "
+                         f"pose\n")
     fps = float(args.fps or (rng[2] if rng else 24.0))
     if not fps > 0:
         raise UsageError(f"--fps: expected > 0, got {fps}")

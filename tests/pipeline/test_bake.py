@@ -229,6 +229,18 @@ def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     assert (tmp_path / "f.001.png").is_file() and (tmp_path / "f.003.png").is_file()
 
 
+def test_frames_past_the_animation_are_baked_with_a_warning(small_shot_inputs, tmp_path,
+                                                             capsys):
+    from pxr import Sdf
+
+    head, anim = small_shot_inputs
+    end = int(Sdf.Layer.FindOrOpen(str(anim)).endTimeCode)
+    _bake(head, anim, tmp_path / "s.usd", "--frames", f"{end - 1}:{end + 2}")
+    assert f"frames {end - 1}..{end + 2} reach past the animation's" in capsys.readouterr().err
+    _bake(head, anim, tmp_path / "t.usd", "--frames", f"0:{end}")
+    assert "warning" not in capsys.readouterr().err
+
+
 def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
     head, anim = small_shot_inputs
     _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
