@@ -305,9 +305,17 @@ def _pool_init(inbox, *shared) -> None:
     the parent's job (see :func:`_executor`)."""
     _POOL["shared"] = shared
     _watch_owner(shared[3])
+    _preload()                 # while the parent builds the job (else unpickling it imports)
     job = inbox.get() if inbox is not None else None
     if job is not None:
         _install_job(*job)
+
+
+def _preload() -> None:
+    """Import what a pool process needs to bake (numpy, scipy.sparse, the evaluator, pxr and
+    the chunk writer: ~0.4 s) before it waits for the parent's job."""
+    import lw_usd.face.evaluate  # noqa: F401
+    import lw_usd.usd.shot_io  # noqa: F401
 
 
 def _owner_alive(owner: int) -> bool:
