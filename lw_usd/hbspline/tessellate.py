@@ -190,15 +190,8 @@ class Tessellation:
         _run(ws["v1"])
         _run(ws["su"])
         _run(ws["sv"])
-        pu, pv, n, s, t = ws["pu"], ws["pv"], ws["n"], ws["s"], ws["t"]
-        for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = pu_a pv_b - pu_b pv_a
-            np.multiply(pu[a], pv[b], out=n[c])
-            np.multiply(pu[b], pv[a], out=t)
-            np.subtract(n[c], t, out=n[c])
-        np.einsum("cij,cij->ij", n, n, out=s)
-        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
-        np.sqrt(s, out=s)
-        np.divide(1.0, s, out=s)
+        n, s = ws["n"], ws["s"]
+        _normal_scale(ws["pu"], ws["pv"], n, ws["t"], s)
         on = out_n.reshape(nus, nvs, 3)
         for c in range(3):
             np.multiply(n[c], s, out=on[..., c])
@@ -258,19 +251,8 @@ class Tessellation:
             spmm(ops["v1"], xc[c], d[c])
             spmm(ops["u1"], a[c], su[c])
             spmm(ops["u0"], d[c], sv[c])
-        nn, t, s = ws["n"], ws["t"], ws["s"]
-        for a_, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
-            np.multiply(su[a_], sv[b], out=nn[c])
-            np.multiply(su[b], sv[a_], out=t)
-            np.subtract(nn[c], t, out=nn[c])
-            if c == 0:
-                np.multiply(nn[0], nn[0], out=s)
-            else:
-                np.multiply(nn[c], nn[c], out=t)
-                s += t
-        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
-        np.sqrt(s, out=s)
-        np.divide(1.0, s, out=s)
+        nn, s = ws["n"], ws["s"]
+        _normal_scale(su, sv, nn, ws["t"], s)
         for c in range(3):
             nn[c] *= s
             _coordinate_into(nn[c], out[1], c)
@@ -327,19 +309,8 @@ class Tessellation:
         _run_ops(ws["v1"])
         _run_ops(ws["u1"])
         _run_ops(ws["du"])
-        pu, pv, n, t, s = ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"]
-        for a_, b_, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
-            np.multiply(pu[a_], pv[b_], out=n[c])
-            np.multiply(pu[b_], pv[a_], out=t)
-            np.subtract(n[c], t, out=n[c])
-            if c == 0:
-                np.multiply(n[0], n[0], out=s)
-            else:
-                np.multiply(n[c], n[c], out=t)
-                np.add(s, t, out=s)
-        np.maximum(s, 1e-20, out=s)            # |n| >= 1e-10: a degenerate normal stays 0
-        np.sqrt(s, out=s)
-        np.divide(1.0, s, out=s)
+        n, s = ws["n"], ws["s"]
+        _normal_scale(ws["su"], ws["sv"], n, ws["t"], s)
         no = out[1][f0:f1].reshape(b, nus, nvs, 3)
         for c in range(3):
             np.multiply(n[c], s, out=no[..., c])
@@ -549,6 +520,25 @@ def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
         if scale is not None:
             ops.append((np.multiply, o, dt.type(scale), o))
     return ops
+
+
+def _normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,
+                  s: np.ndarray) -> None:
+    """``n = S_u x S_v`` and ``s = 1 / |n|`` from component-major derivatives ``(3, ...)``
+    (``t``: scratch of one component's shape); ``|n|`` is clamped at 1e-10, so a degenerate
+    normal stays 0 when the caller multiplies ``n`` by ``s``."""
+    for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
+        np.multiply(su[a], sv[b], out=n[c])
+        np.multiply(su[b], sv[a], out=t)
+        np.subtract(n[c], t, out=n[c])
+        if c == 0:
+            np.multiply(n[0], n[0], out=s)
+        else:
+            np.multiply(n[c], n[c], out=t)
+            np.add(s, t, out=s)
+    np.maximum(s, 1e-20, out=s)
+    np.sqrt(s, out=s)
+    np.divide(1.0, s, out=s)
 
 
 def _run_ops(ops: list) -> None:
