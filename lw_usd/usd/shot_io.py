@@ -28,7 +28,7 @@ from lw_usd.usd.stage_io import save_layer
 
 __all__ = ["animation_range", "ChunkData", "write_chunk", "read_chunk_key", "write_shot",
            "CHUNK_KEY", "write_floor_layer", "compose_layers", "ShotGeometry",
-           "read_shot_geometry"]
+           "read_shot_geometry", "ClipProblem", "clip_problems"]
 
 CHUNK_KEY = "langwidere:chunk"
 _VARYING = Sdf.VariabilityVarying
@@ -296,6 +296,57 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     return stage
 
 
+class ClipProblem:
+    """A value clip of a shot that is missing or cannot be read.
+
+    prim : str          the prim carrying the clips; asset : str   the resolved file path
+    frames : (first, last) stage frames it covers; reason : str   "missing" or pxr's message
+    """
+
+    def __init__(self, prim: str, asset: str, frames: tuple[float, float], reason: str):
+        self.prim, self.asset, self.frames, self.reason = prim, asset, frames, reason
+
+    def message(self) -> str:
+        a, b = self.frames
+        what = "is missing" if self.reason == "missing" else f"cannot be read ({self.reason})"
+        return (f"@{self.asset}@: the value clip of frames {a:g}..{b:g} (of <{self.prim}>) "
+                f"{what}; rerun lw bake to recompute it")
+
+
+def clip_problems(stage: Usd.Stage, frames: Sequence[float] | None = None) -> list[ClipProblem]:
+    """The value clips of ``stage`` (all, or those active at ``frames``) whose files are
+    missing or do not open (a deleted or damaged chunk of a shot)."""
+    from lw_usd.usd.stage_io import tf_message
+
+    out = []
+    end = stage.GetEndTimeCode() if stage.HasAuthoredTimeCodeRange() else float("inf")
+    for prim in stage.Traverse():
+        clips = Usd.ClipsAPI(prim)
+        for name in sorted(clips.GetClips() or {}):
+            assets = clips.GetClipAssetPaths(name) or []
+            active = sorted((float(t), int(i)) for t, i in (clips.GetClipActive(name) or []))
+            for j, (t0, i) in enumerate(active):
+                t1 = active[j + 1][0] - 1 if j + 1 < len(active) else end
+                if i >= len(assets):
+                    continue
+                if frames is not None and not any(t0 <= f <= t1 for f in frames):
+                    continue
+                asset = assets[i]
+                path = asset.resolvedPath or os.fspath(
+                    Path(prim.GetStage().GetRootLayer().realPath or ".").parent / asset.path)
+                if not Path(path).is_file():
+                    out.append(ClipProblem(str(prim.GetPath()), path, (t0, t1), "missing"))
+                    continue
+                try:
+                    ok = Sdf.Layer.OpenAsAnonymous(path) is not None
+                    reason = "not a USD layer"
+                except Exception as exc:  # noqa: BLE001 - pxr raises Tf.ErrorException
+                    ok, reason = False, tf_message(exc) if hasattr(exc, "args") else str(exc)
+                if not ok:
+                    out.append(ClipProblem(str(prim.GetPath()), path, (t0, t1), reason))
+    return out
+
+
 class ShotGeometry:
     """What a preview needs of a shot at some frames (numpy arrays, no pxr objects).
 
@@ -328,6 +379,11 @@ def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str
 
     stage = open_stage(path_or_stage)
     head = find_head(stage, head_prim)
+    bad = clip_problems(stage, list(frames))
+    if bad:
+        from lw_usd.errors import UsdError
+
+        raise UsdError(bad[0].message())
     cache = UsdGeom.XformCache()
     meshes = []
     frames = np.asarray(frames, dtype=np.float64)
@@ -345,7 +401,14 @@ def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str
         for t in frames.tolist():
             tc = Usd.TimeCode(t)
             cache.SetTime(tc)
-            p = np.asarray(mesh.GetPointsAttr().Get(tc), dtype=np.float64)
+            p = mesh.GetPointsAttr().Get(tc)
+            if p is None or len(p) == 0:
+                from lw_usd.errors import MissingAttribute
+                from lw_usd.usd.stage_io import file_label, where
+
+                raise MissingAttribute(f"{where(file_label(stage, prim), prim.GetPath(), 'points')}"
+                                       f": expected points at frame {t:g}, got none")
+            p = np.asarray(p, dtype=np.float64)
             m = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)
             pts.append((p @ m[:3, :3] + m[3, :3]).astype(np.float32))
             n = mesh.GetNormalsAttr().Get(tc)

@@ -96,10 +96,16 @@ def validate_stage(path: str | os.PathLike | Usd.Stage, strict: bool = False) ->
     """
     stage = open_stage(path, composition_errors=True, check_version=False)
     label = layer_label(stage.GetRootLayer())
-    findings: list[Finding] = []
-    with tf_errors(label):
-        findings += _usd_findings(stage)
-        findings += _lw_findings(stage)
+    from lw_usd.usd.shot_io import clip_problems
+
+    clips = clip_problems(stage)
+    findings = [Finding("error", "lw:valueClips", c.message(), c.prim,
+                        "MissingClip" if c.reason == "missing" else "DamagedClip")
+                for c in clips]
+    if not any(c.reason != "missing" for c in clips):   # a damaged clip fails any reading
+        with tf_errors(label):
+            findings += _usd_findings(stage)
+            findings += _lw_findings(stage)
     keep = SEVERITIES if strict else ("error",)
     out = {(f.path, f.rule, f.message): f for f in findings if f.severity in keep}
     return [out[k] for k in sorted(out)]

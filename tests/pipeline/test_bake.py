@@ -241,6 +241,30 @@ def test_frames_past_the_animation_are_baked_with_a_warning(small_shot_inputs, t
     assert "warning" not in capsys.readouterr().err
 
 
+def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_inputs,
+                                                                     tmp_path, capsys):
+    head, anim = small_shot_inputs
+    shot = tmp_path / "s.usd"
+    _bake(head, anim, shot, "--frames", "0:5", "--chunk", "2")
+    chunks = sorted((tmp_path / "s.chunks").glob("chunk_*.usdc"))
+    chunks[1].unlink()                                   # frames 2..3
+    chunks[2].write_bytes(b"not a crate file")           # frames 4..5
+    capsys.readouterr()
+    assert main(["validate", str(shot)]) == 1
+    out = capsys.readouterr().out
+    assert f"[lw:valueClips] @{chunks[1]}@: the value clip of frames 2..3 (of </Head>) is " \
+           "missing; rerun lw bake to recompute it" in out
+    assert f"@{chunks[2]}@: the value clip of frames 4..5 (of </Head>) cannot be read" in out
+    for frame, chunk in (("3", chunks[1]), ("4", chunks[2])):
+        assert main(["preview", str(shot), "-o", str(tmp_path / "p.png"),
+                     "--frames", frame]) == 2
+        assert f"lw preview: error: @{chunk}@: the value clip of frames" in capsys.readouterr().err
+    assert not (tmp_path / "p.png").exists()
+    assert main(["preview", str(shot), "-o", str(tmp_path / "p.png"), "--frames", "1"]) == 0
+    _bake(head, anim, shot, "--frames", "0:5", "--chunk", "2")      # the rerun mends it
+    assert main(["validate", str(shot)]) == 0
+
+
 def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
     head, anim = small_shot_inputs
     _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
