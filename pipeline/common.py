@@ -50,6 +50,8 @@ def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *
     if suffixes is not None and out.suffix.lower() not in suffixes:
         raise OutputError(f"@{out}@: expected a file name ending in {', '.join(suffixes)}, "
                           f"got {out.suffix or 'no extension'!r}")
+    if out.is_dir():
+        raise OutputError(f"@{out}@: expected a file path, got a directory")
     parent = out.resolve().parent
     if not parent.is_dir():
         raise OutputError(f"output folder {str(parent)!r} does not exist (for @{out}@)")

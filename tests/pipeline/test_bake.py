@@ -182,6 +182,11 @@ def test_output_must_be_a_usd_file_and_the_head_a_head(small_shot_inputs, tmp_pa
     err = capsys.readouterr().err
     assert f"@{anim.absolute()}@: expected a prim with LwFaceAPI" in err and "anon:" not in err
     assert not list(tmp_path.iterdir())
+    # a folder named like a shot: refused before any work (it used to bake every chunk first)
+    (tmp_path / "dir.usd").mkdir()
+    assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "dir.usd")]) == 2
+    assert "expected a file path, got a directory" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["dir.usd"]
 
 
 def test_workers_auto_is_one_per_usable_cpu():
