@@ -76,14 +76,25 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
-    """Import a stage module and run its ``main(argv)`` under the error contract."""
+    """Import a stage module and run its ``main(argv)`` under the error contract.
+
+    pxr's own warnings (printed by USD's C++ code straight to stderr: several lines each, often
+    about the very problem our error then names) are collected while the command runs and
+    printed once each, after it, as ``PROG: USD: ...``; after one of our errors they are
+    dropped unless ``--verbose``.
+    """
     from lw_usd.errors import LangwidereError
 
     verbose = verbose or "--verbose" in argv
+    diagnostics = _collect_usd_diagnostics()
+    show = True
     try:
         mod = importlib.import_module(module)
         return int(mod.main(argv) or 0)
     except LangwidereError as exc:
+        show = verbose
+        _report_usd_diagnostics(diagnostics, prog, show)
+        diagnostics = None
         if verbose:
             import traceback
 
@@ -91,10 +102,35 @@ def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 2
     except KeyboardInterrupt:
+        show = verbose
         sys.stderr.write(f"{prog}: interrupted\n")
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        _report_usd_diagnostics(diagnostics, prog, show)
+
+
+def _collect_usd_diagnostics():
+    """A pxr delegate holding USD's warnings instead of printing them (None without pxr)."""
+    try:
+        from pxr import UsdUtils
+    except ImportError:  # pragma: no cover - usd-core is a dependency
+        return None
+    return UsdUtils.CoalescingDiagnosticDelegate()
+
+
+def _report_usd_diagnostics(delegate, prog: str, show: bool) -> None:
+    if delegate is None:
+        return
+    seen: list[str] = []
+    for d in delegate.TakeUncoalescedDiagnostics():
+        text = " ".join(str(d.commentary).split())
+        if text and text not in seen:
+            seen.append(text)
+    if show:
+        for text in seen:
+            sys.stderr.write(f"{prog}: USD: {text}\n")
 
 
 def entry() -> None:  # console script

@@ -270,6 +270,21 @@ def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_
     assert main(["validate", str(shot)]) == 0
 
 
+def test_usd_warnings_are_printed_once_each_after_the_command(small_shot_inputs, tmp_path,
+                                                                capfd):
+    """pxr's C++ warnings (several lines each, straight to stderr) come out as one line each."""
+    head, anim = small_shot_inputs
+    shot = tmp_path / "s.usd"
+    _bake(head, anim, shot, "--frames", "0:3", "--chunk", "2")
+    next((tmp_path / "s.chunks").glob("chunk_000002_*.usdc")).unlink()
+    capfd.readouterr()
+    assert main(["info", str(shot)]) == 0
+    err = capfd.readouterr().err
+    assert "Warning: in" not in err
+    lines = [x for x in err.splitlines() if x.startswith("lw info: USD: ")]
+    assert len(lines) == 1 and "Unable to open clip layer" in lines[0]
+
+
 def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
     head, anim = small_shot_inputs
     _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
