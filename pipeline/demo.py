@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                               audio_path=out / "anim.wav")
     for w in caught:        # e.g. no espeak-ng: duration-model timing, no sound
         if issubclass(w.category, AnimationWarning):
-            _say(args.quiet, f"note: {w.message}")
+            _say(args.quiet, f"note: {str(w.message).removeprefix('@<dict>@: ')}")
     perf = replace(perf, audio=relocate_audio(perf.audio, Path.cwd(), out.absolute()))
     write_animation(perf, out / "anim.usda")
     written["anim"] = str(out / "anim.usda")
