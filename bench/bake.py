@@ -8,11 +8,12 @@ In one run:
 - bake the 2400 frames with 2 workers -> ``workers2_speedup``;
 - with ``--memory``, the peak RSS of ``lw bake`` subprocesses for 1,000 and 10,000 frames
   (``--memory-samples`` vertices per patch, default 8).
-Also the evaluation alone (``eval_ms_per_frame``: computing the floor's arrays, no USD), the
-CPU time of this process for the 240-frame bake and the floor (``*_cpu_*``: less
-disturbed by other work on a shared machine than wall time) and the 1-minute load average at
-the start. Every figure is the best of ``--repeat`` runs (default 2), interleaved, each on
-fresh files deleted after it. Last line: one JSON object.
+``ratio_paired_median`` is the median over the runs of each bake's time over the floor
+measured right after it. Also the evaluation alone (``eval_ms_per_frame``: computing the
+floor's arrays, no USD), the CPU time of this process for the 240-frame bake and the floor
+(``*_cpu_*``: less disturbed by other work on a shared machine than wall time) and the 1-minute
+load average at the start. Every other figure is the best of ``--repeat`` runs (default 2),
+interleaved, each on fresh files deleted after it. Last line: one JSON object.
 
     python bench/bake.py [--json-out bench/results/bake.json] [--memory] [--repeat N]
 """
@@ -161,6 +162,9 @@ def main(argv=None) -> int:
             "floor_ms_per_frame": round(floor / 240 * 1e3, 3),
             "eval_ms_per_frame": round(min(_EVAL) / 240 * 1e3, 3),
             "ratio": round(t240 / floor, 3),
+            # each bake over the floor measured right after it (the two share the machine's
+            # state, which on a shared VM swings more than either between runs), median
+            "ratio_paired_median": round(float(np.median(np.divide(t240s, floors))), 3),
             "frames_240_s": round(t240, 3),
             "frames_2400_s": round(t2400, 3),
             "scaling_2400_over_240": round(t2400 / t240, 2),
