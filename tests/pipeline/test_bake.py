@@ -160,6 +160,7 @@ def test_dask_local_cluster_gives_identical_bytes(small_shot_inputs, tmp_path):
     (("--workers", "0"), "--workers"),
     (("--workers", "many"), "--workers"),
     (("--samples", "0"), "--samples"),
+    (("--samples", "300"), "expected an integer in 1..256"),
     (("--scheduler", "tcp://127.0.0.1:1"), "scheduler"),
 ])
 def test_bad_bake_arguments(small_shot_inputs, tmp_path, capsys, extra, needle):
