@@ -24,6 +24,7 @@ from pipeline.common import (
     USD_SUFFIXES,
     Progress,
     check_output,
+    check_samples,
     keep_freed_memory,
     make_parser,
     print_json,
@@ -397,11 +398,7 @@ def run_bake(args) -> dict:
     for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
         if v < 1:
             raise UsageError(f"{opt}: expected an integer >= 1, got {v}")
-    from lw_usd.usd.head_read import MAX_SAMPLES_PER_PATCH
-
-    if args.samples is not None and not 1 <= args.samples <= MAX_SAMPLES_PER_PATCH:
-        raise UsageError(f"--samples: expected an integer in 1..{MAX_SAMPLES_PER_PATCH}, "
-                         f"got {args.samples}")
+    check_samples(args.samples)
     inputs = [args.head, *args.anims]
     out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     stage = _compose(args.head, args.anims)

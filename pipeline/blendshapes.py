@@ -19,7 +19,14 @@ import os
 import sys
 import time
 
-from pipeline.common import USD_SUFFIXES, Progress, check_output, make_parser, print_json
+from pipeline.common import (
+    USD_SUFFIXES,
+    Progress,
+    check_output,
+    check_samples,
+    make_parser,
+    print_json,
+)
 
 __all__ = ["main", "run_blendshapes"]
 
@@ -85,8 +92,7 @@ def run_blendshapes(args) -> dict:
         raise UsageError("--anim and --solve: expected one source of motion, got both")
     if args.budget < 0:
         raise UsageError(f"--budget: expected an integer >= 0, got {args.budget}")
-    if args.samples is not None and args.samples < 1:
-        raise UsageError(f"--samples: expected an integer >= 1, got {args.samples}")
+    check_samples(args.samples)
     if not args.tolerance > 0:
         raise UsageError(f"--tolerance: expected a length > 0 cm, got {args.tolerance}")
     if args.smoothing < 0:

@@ -34,6 +34,16 @@ def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 
 
+def check_samples(samples: int | None) -> None:
+    """``--samples``: tessellation vertices per level-0 patch, 1..256 like a head's
+    ``lw:hbs:samplesPerPatch`` (256 is already 4.7 million vertices a frame)."""
+    from lw_usd.usd.head_read import MAX_SAMPLES_PER_PATCH
+
+    if samples is not None and not 1 <= samples <= MAX_SAMPLES_PER_PATCH:
+        raise UsageError(f"--samples: expected an integer in 1..{MAX_SAMPLES_PER_PATCH}, "
+                         f"got {samples}")
+
+
 def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *,
                  suffixes: tuple[str, ...] | None = None) -> Path:
     """Refuse to overwrite an input, to write into a folder that does not exist and (with

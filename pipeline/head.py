@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 import time
 
-from pipeline.common import USD_SUFFIXES, check_output, make_parser, print_json
+from pipeline.common import USD_SUFFIXES, check_output, check_samples, make_parser, print_json
 
 __all__ = ["main"]
 
@@ -47,8 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.variant not in variants:
         raise FaceError(f"--variant: expected one of {', '.join(variants)}, "
                         f"got {args.variant!r}")
-    if args.samples is not None and not 1 <= args.samples <= 256:
-        raise UsageError(f"--samples: expected an integer in 1..256, got {args.samples}")
+    check_samples(args.samples)
     from lw_usd.face.aging import AGE_RANGE, age_head
 
     if args.age is not None and not AGE_RANGE[0] <= args.age <= AGE_RANGE[1]:

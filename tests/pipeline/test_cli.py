@@ -42,6 +42,11 @@ def test_help_is_lazy():
     (["preview", "missing.usd", "-o", "x.png"], "missing.usd"),
     (["bake", "missing.usda", "-o", "x.usd"], "missing.usda"),
     (["bake", "--chunk", "0", "missing.usda", "-o", "x.usd"], "--chunk"),
+    # a tessellation density past a head's own limit (999: ~27 million vertices a frame; the
+    # rig bake used to run out of memory)
+    (["bake", "missing.usda", "-o", "x.usd", "--samples", "999"], "in 1..256"),
+    (["blendshapes", "missing.usda", "-o", "x.usd", "--samples", "999"], "in 1..256"),
+    (["head", "new", "-o", "x.usda", "--samples", "999"], "in 1..256"),
 ])
 def test_user_errors_exit_2_with_one_line(argv, needle, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
