@@ -15,7 +15,7 @@ import sys
 
 from pipeline.common import check_output, make_parser, print_json
 
-__all__ = ["main", "parse_frames", "render_frames"]
+__all__ = ["main", "parse_frames", "render_frames", "iter_frames"]
 
 
 def _parser():
@@ -73,8 +73,17 @@ def _size(text: str) -> tuple[int, int]:
     return int(m[1]), int(m[2])
 
 
+#: Most pixels of one contact sheet (all its frames are held at once): 256 megapixels.
+MAX_SHEET_PIXELS = 256 * 2**20
+
+
 def render_frames(geometry, *, view: str, size: tuple[int, int]):
     """Render every frame of a :class:`~lw_usd.usd.shot_io.ShotGeometry` with one camera."""
+    return list(iter_frames(geometry, view=view, size=size))
+
+
+def iter_frames(geometry, *, view: str, size: tuple[int, int]):
+    """The images of :func:`render_frames` one at a time (one camera framing every frame)."""
     import numpy as np
 
     from lw_usd.render import MeshDraw, bounds_of, make_camera, render
@@ -82,7 +91,6 @@ def render_frames(geometry, *, view: str, size: tuple[int, int]):
     allpts = [m["points"] for m in geometry.meshes]
     bounds = bounds_of([p.reshape(-1, 3) for p in allpts])
     cam = make_camera(view, bounds, size=size)
-    images = []
     for f in range(len(geometry.frames)):
         draws = []
         for m in geometry.meshes:
@@ -90,8 +98,7 @@ def render_frames(geometry, *, view: str, size: tuple[int, int]):
             draws.append(MeshDraw(np.asarray(m["points"][f], np.float64), m["indices"],
                                   counts=m["counts"], normals=normals, colors=m["colors"],
                                   name=m["name"]))
-        images.append(render(draws, cam))
-    return images
+        yield render(draws, cam)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,8 +122,16 @@ def main(argv: list[str] | None = None) -> int:
         shown = ", ".join(f"{f:g}" for f in outside[:3]) + (", ..." if len(outside) > 3 else "")
         raise UsageError(f"--frames: {shown} outside the frames of @{args.shot}@ "
                          f"({start:g}..{end:g})")
+    pixels = len(frames) * size[0] * size[1]
+    if not per_frame and pixels > MAX_SHEET_PIXELS:
+        from lw_usd.errors import UsageError
+
+        raise UsageError(f"--frames/--size: {len(frames)} frame(s) of {size[0]}x{size[1]} make "
+                         f"a {pixels / 2**20:,.0f}-megapixel sheet; expected at most "
+                         f"{MAX_SHEET_PIXELS // 2**20}: ask for fewer frames or a smaller "
+                         "--size, or write one file per frame (-o OUT.####.png)")
     geo = read_shot_geometry(stage, frames)
-    images = render_frames(geo, view=args.view, size=size)
+    images = iter_frames(geo, view=args.view, size=size)
     written = []
     if per_frame:
         width = args.output.count("#")
@@ -125,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             check_output(path, [args.shot])
             written.append(str(write_image(path, img)))
     else:
+        images = list(images)
         if len(images) == 1 and not args.sheet:
             img = images[0]
         else:

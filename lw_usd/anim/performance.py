@@ -69,10 +69,15 @@ class Performance:
         return np.stack([self.muscles[n] for n in names], axis=1)
 
 
+#: Most frames one performance may have (11.6 hours at 24 fps; 100,000 frames compile in ~13 s
+#: to a 130 MB layer): more is a typo (``--duration 1e7``), or a take to split.
+MAX_FRAMES = 1_000_000
+
+
 def make_frames(fps: float, *, duration: float | None = None,
                 frame_range: tuple[int, int] | None = None) -> np.ndarray:
     """Frame numbers for a duration (frames ``0 .. round(duration * fps)``) or an inclusive
-    frame range ``(first, last)``.
+    frame range ``(first, last)``; at most :data:`MAX_FRAMES`.
 
     Returns
     -------
@@ -84,10 +89,18 @@ def make_frames(fps: float, *, duration: float | None = None,
         a, b = frame_range
         if b < a:
             raise AnimationError(f"frames: expected first <= last, got {a}..{b}")
+        _check_count(b - a + 1, f"frames {a}..{b}")
         return np.arange(a, b + 1, dtype=np.float64)
-    if duration is None or duration <= 0:
+    if duration is None or not duration > 0:
         raise AnimationError(f"duration: expected > 0 seconds, got {duration}")
+    _check_count(duration * fps + 1, f"duration {duration:g} s at {fps:g} fps")
     return np.arange(0, int(round(duration * fps)) + 1, dtype=np.float64)
+
+
+def _check_count(n: float, what: str) -> None:
+    if not n <= MAX_FRAMES:
+        raise AnimationError(f"{what}: expected at most {MAX_FRAMES:,} frames, got {n:,.0f}; "
+                             "split a take that long into several")
 
 
 def make_performance_data(

@@ -293,6 +293,10 @@ def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, ca
                  "--frames", "3:9"]) == 2
     assert "--frames: 5, 6, 7, ... outside the frames of" in capsys.readouterr().err
     assert not (tmp_path / "p.png").exists()
+    assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"),
+                 "--frames", "0:4", "--size", "8192x8192"]) == 2   # 5 x 64 MP held at once
+    assert "make a 320-megapixel sheet; expected at most 256" in capsys.readouterr().err
+    assert not (tmp_path / "p.png").exists()
 
 
 def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):

@@ -47,6 +47,9 @@ def test_help_is_lazy():
     (["bake", "missing.usda", "-o", "x.usd", "--samples", "999"], "in 1..256"),
     (["blendshapes", "missing.usda", "-o", "x.usd", "--samples", "999"], "in 1..256"),
     (["head", "new", "-o", "x.usda", "--samples", "999"], "in 1..256"),
+    # a take past MAX_FRAMES (it used to compile for hours)
+    (["anim", "--duration", "1e7", "-o", "x.usda"], "expected at most 1,000,000 frames"),
+    (["anim", "--duration", "10", "--fps", "1e5", "-o", "x.usda"], "at most 1,000,000"),
 ])
 def test_user_errors_exit_2_with_one_line(argv, needle, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
