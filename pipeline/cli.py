@@ -2,7 +2,8 @@
 
 Imports are lazy: ``lw --help`` loads neither numpy nor pxr. Every stage module exposes
 ``main(argv) -> int``; user errors (:class:`lw_usd.errors.LangwidereError`) end in one line on
-stderr and exit status 2 (a traceback only with ``--verbose``); internal errors exit 1.
+stderr and exit status 2 (a traceback only with ``--verbose``); running out of memory ends in
+one line and exit status 1; other internal errors exit 1 with their traceback.
 """
 
 from __future__ import annotations
@@ -105,6 +106,15 @@ def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
         show = verbose
         sys.stderr.write(f"{prog}: interrupted\n")
         return 130
+    except MemoryError as exc:
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        sys.stderr.write(f"{prog}: error: out of memory ({exc or 'MemoryError'}); ask for less "
+                         "work at once (fewer frames, --samples or --size) or use a larger "
+                         "machine\n")
+        return 1
     except BrokenPipeError:
         return 0
     finally:

@@ -75,3 +75,17 @@ def test_anim_shortcut_writes_a_layer(tmp_path, capsys):
     assert '"frames": 49' in capsys.readouterr().out
     text = out.read_text()
     assert "ZygomaticMajor_L" in text and "lw:jaw:open.timeSamples" in text
+
+
+def test_out_of_memory_is_one_line(monkeypatch, capsys):
+    from pipeline import cli, info
+
+    def exhausted(argv):
+        raise MemoryError("Unable to allocate 2.00 GiB")
+
+    monkeypatch.setattr(info, "main", exhausted)
+    assert cli.main(["info", "x.usd"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lw info: error: out of memory (Unable to allocate 2.00 GiB)" \
+        in err and "Traceback" not in err
+
