@@ -474,8 +474,13 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         data = None
     import numpy as np
 
-    # the workers evaluated the chunks; the parent needs the evaluator only for a cage
-    topology = _job(spec, stage, head)[0].cage_topology() if args.form == "cage" else None
+    # the workers evaluated the chunks; the parent needs the evaluator only for a cage, or
+    # for a mesh of another density than the head asset's skin (its topology, st, neutral)
+    topology = None
+    if args.form == "cage":
+        topology = _job(spec, stage, head)[0].cage_topology()
+    elif args.samples is not None and args.samples != head.samples_per_patch:
+        topology = _job(spec, stage, head)[0].mesh_topology()
     write_shot(out, sublayers=[*args.anims, args.head],
                frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
                chunks=chunk_files, chunk_starts=[float(a) for a, _ in chunks] if chunk_files

@@ -82,15 +82,22 @@ def render_frames(geometry, *, view: str, size: tuple[int, int]):
     return list(iter_frames(geometry, view=view, size=size))
 
 
-def iter_frames(geometry, *, view: str, size: tuple[int, int]):
-    """The images of :func:`render_frames` one at a time (one camera framing every frame)."""
+def geometry_bounds(geometry):
+    """The box around every point of every frame of a ShotGeometry, ``(2, 3)``."""
+    from lw_usd.render import bounds_of
+
+    return bounds_of([m["points"].reshape(-1, 3) for m in geometry.meshes])
+
+
+def iter_frames(geometry, *, view: str, size: tuple[int, int], camera=None):
+    """The images of :func:`render_frames` one at a time (one camera framing every frame, or
+    ``camera``)."""
     import numpy as np
 
-    from lw_usd.render import MeshDraw, bounds_of, make_camera, render
+    from lw_usd.render import MeshDraw, make_camera, render
 
-    allpts = [m["points"] for m in geometry.meshes]
-    bounds = bounds_of([p.reshape(-1, 3) for p in allpts])
-    cam = make_camera(view, bounds, size=size)
+    cam = camera if camera is not None else \
+        make_camera(view, geometry_bounds(geometry), size=size)
     for f in range(len(geometry.frames)):
         draws = []
         for m in geometry.meshes:
@@ -101,11 +108,31 @@ def iter_frames(geometry, *, view: str, size: tuple[int, int]):
         yield render(draws, cam)
 
 
+BATCH = 48      # frames of geometry read at once (a long list would hold every frame's mesh)
+
+
+def _images(stage, frames: list[float], view: str, size: tuple[int, int]):
+    """The frames' images, rendered one at a time; the shot's geometry is read ``BATCH``
+    frames at a time (twice when there are more: once for the camera framing them all)."""
+    import numpy as np
+
+    from lw_usd.render import make_camera
+    from lw_usd.usd.shot_io import read_shot_geometry
+
+    batches = [frames[i:i + BATCH] for i in range(0, len(frames), BATCH)]
+    if len(batches) == 1:
+        yield from iter_frames(read_shot_geometry(stage, frames), view=view, size=size)
+        return
+    boxes = np.stack([geometry_bounds(read_shot_geometry(stage, b)) for b in batches])
+    cam = make_camera(view, np.stack([boxes[:, 0].min(0), boxes[:, 1].max(0)]), size=size)
+    for b in batches:
+        yield from iter_frames(read_shot_geometry(stage, b), view=view, size=size, camera=cam)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     from lw_usd.render import contact_sheet, write_image
     from lw_usd.usd import open_stage
-    from lw_usd.usd.shot_io import read_shot_geometry
 
     size = _size(args.size)
     per_frame = "#" in args.output
@@ -130,8 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"a {pixels / 2**20:,.0f}-megapixel sheet; expected at most "
                          f"{MAX_SHEET_PIXELS // 2**20}: ask for fewer frames or a smaller "
                          "--size, or write one file per frame (-o OUT.####.png)")
-    geo = read_shot_geometry(stage, frames)
-    images = iter_frames(geo, view=args.view, size=size)
+    images = _images(stage, frames, args.view, size)
     written = []
     if per_frame:
         width = args.output.count("#")

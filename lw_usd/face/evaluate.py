@@ -134,6 +134,20 @@ class HeadEvaluator:
         return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st,
                 "points": neutral.reshape(-1, 3)}
 
+    def mesh_topology(self) -> dict[str, np.ndarray]:
+        """Topology of this evaluator's tessellation (its own density), with its texture
+        coordinates and neutral points: what a shot baked at another density than the head
+        asset's ``lw:hbs:samplesPerPatch`` must author over the asset's skin."""
+        if self.tessellation is None:
+            raise FaceError("a cage evaluator has no tessellation")
+        tess, hs = self.tessellation, self.head.surface
+        st = np.asarray(tess.uv, np.float64) / np.asarray(hs.patch_dims, np.float64)
+        neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
+        return {"faceVertexCounts": tess.face_vertex_counts,
+                "faceVertexIndices": tess.face_vertex_indices, "st": st,
+                "points": tess.points(neutral, dtype=np.float64).reshape(-1, 3),
+                "subdivisionScheme": "none"}
+
 
 def _extents(pts: np.ndarray) -> np.ndarray:
     """(F, 2, 3) per-frame bounds of (F, n, 3) points (one strided pass per component: far

@@ -143,6 +143,35 @@ def read_chunk_key(path: str | os.PathLike, *, head_prim: str = "/Head", skin: s
     return str(info.get("key", ""))
 
 
+def _author_topology(layer: Sdf.Layer, skin_spec: Sdf.PrimSpec,
+                     topology: Mapping[str, np.ndarray]) -> None:
+    """The skin's faces, st, subdivision scheme and neutral points as defaults in ``layer``
+    (normals blocked: a mesh's samples carry their own, a cage has none)."""
+    for name, tname, value in (
+        ("faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
+        ("faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
+    ):
+        a = layer.GetAttributeAtPath(_attr(skin_spec, name, tname))
+        a.default = value.FromNumpy(np.asarray(topology[name], dtype=np.int32))
+    a = layer.GetAttributeAtPath(_attr(skin_spec, "subdivisionScheme",
+                                       Sdf.ValueTypeNames.Token, _UNIFORM))
+    a.default = str(topology.get("subdivisionScheme", UsdGeom.Tokens.catmullClark))
+    st = layer.GetAttributeAtPath(_attr(skin_spec, "primvars:st",
+                                        Sdf.ValueTypeNames.TexCoord2fArray))
+    st.default = Vt.Vec2fArray.FromNumpy(np.asarray(topology["st"], dtype=np.float32))
+    st.SetInfo("interpolation", UsdGeom.Tokens.vertex)
+    nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
+                                         Sdf.ValueTypeNames.Normal3fArray))
+    nrm.default = Sdf.ValueBlock()
+    pts = np.asarray(topology["points"], dtype=np.float32)
+    layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.points,
+                                   Sdf.ValueTypeNames.Point3fArray)).default = \
+        Vt.Vec3fArray.FromNumpy(pts)
+    layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.extent,
+                                   Sdf.ValueTypeNames.Float3Array)).default = \
+        Vt.Vec3fArray.FromNumpy(np.stack([pts.min(0), pts.max(0)]))
+
+
 def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike],
                frames: np.ndarray, fps: float, chunks: Sequence[str | os.PathLike] = (),
                chunk_starts: Sequence[float] | None = None,
@@ -162,9 +191,10 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     chunk_starts : the first frame of each chunk, when the caller knows them (else each chunk
         file is opened to read it)
     inline : the time samples, authored in the root layer itself (single-chunk bakes)
-    topology : optional default-value overrides of the skin for the cage form
-        (``faceVertexCounts``, ``faceVertexIndices``, ``st``, neutral ``points``); normals
-        are then blocked
+    topology : optional default-value overrides of the skin, for the cage form or a mesh of
+        another density than the head asset's (``faceVertexCounts``, ``faceVertexIndices``,
+        ``st``, neutral ``points``, ``subdivisionScheme``, default ``catmullClark``); the
+        default normals are then blocked (a mesh's time samples carry its own)
     xform_prims : children of the head whose ``xformOp:transform`` is baked (their
         ``xformOpOrder`` is uniform, so it is authored here: clips carry only time samples)
     """
@@ -198,30 +228,20 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     layer.customLayerData = data
     head = Sdf.Path(head_prim)
     skin_spec = _over(layer, head.AppendChild(skin))
-    if topology is not None:
-        for name, tname, value in (
-            ("faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
-            ("faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
-        ):
-            a = layer.GetAttributeAtPath(_attr(skin_spec, name, tname))
-            a.default = value.FromNumpy(np.asarray(topology[name], dtype=np.int32))
-        a = layer.GetAttributeAtPath(_attr(skin_spec, "subdivisionScheme",
-                                           Sdf.ValueTypeNames.Token, _UNIFORM))
-        a.default = UsdGeom.Tokens.catmullClark
-        st = layer.GetAttributeAtPath(_attr(skin_spec, "primvars:st",
-                                            Sdf.ValueTypeNames.TexCoord2fArray))
-        st.default = Vt.Vec2fArray.FromNumpy(np.asarray(topology["st"], dtype=np.float32))
-        st.SetInfo("interpolation", UsdGeom.Tokens.vertex)
-        nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
-                                             Sdf.ValueTypeNames.Normal3fArray))
-        nrm.default = Sdf.ValueBlock()
-        pts = np.asarray(topology["points"], dtype=np.float32)
-        layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.points,
-                                       Sdf.ValueTypeNames.Point3fArray)).default = \
-            Vt.Vec3fArray.FromNumpy(pts)
-        layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.extent,
-                                       Sdf.ValueTypeNames.Float3Array)).default = \
-            Vt.Vec3fArray.FromNumpy(np.stack([pts.min(0), pts.max(0)]))
+    if topology is not None and inline is not None:
+        _author_topology(layer, skin_spec, topology)       # the samples beside them win
+    elif topology is not None:
+        # with value clips the defaults go to a sublayer of their own: clips are weaker than
+        # the opinions of the layer that holds them, so defaults there would hide every frame
+        if not chunks:
+            raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
+        topo = Sdf.Layer.CreateAnonymous(".usdc")
+        _author_topology(topo, _over(topo, head.AppendChild(skin)), topology)
+        topo_path = Path(os.fspath(chunks[0])).absolute().with_name("skin.usdc")
+        save_layer(topo, topo_path)
+        layer.subLayerPaths.insert(0, rel(topo_path))
+    elif chunks:                        # an earlier bake's, at another density or form
+        Path(os.fspath(chunks[0])).absolute().with_name("skin.usdc").unlink(missing_ok=True)
     for name in sorted(xform_prims):
         spec = _over(layer, head.AppendChild(name))
         order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)

@@ -176,14 +176,23 @@ def _metadata_findings(stage: Usd.Stage) -> list[Finding]:
 
 
 def _topology_findings(stage: Usd.Stage, prim: Usd.Prim) -> list[Finding]:
+    """The topology against the default points and the first and last sampled points (a
+    shot's samples may come from another layer than the topology: a bake at another density
+    than its head asset must author its own)."""
     points = prim.GetAttribute("points")
-    time = Usd.TimeCode.Default()
-    if points and points.Get() is None and points.GetNumTimeSamples():
-        time = Usd.TimeCode(points.GetTimeSamples()[0])
-    if not points or points.Get(time) is None:
+    if not points:
         return []
-    ctx = Context(stage, time)
-    return [_finding(e, "lw:meshTopology", prim.GetPath()) for e in check_mesh_topology(ctx, prim)]
+    times = [Usd.TimeCode.Default()]
+    if points.GetNumTimeSamples():
+        samples = points.GetTimeSamples()
+        times += [Usd.TimeCode(t) for t in dict.fromkeys((samples[0], samples[-1]))]
+    out = []
+    for time in times:
+        if points.Get(time) is None:
+            continue
+        out += [_finding(e, "lw:meshTopology", prim.GetPath())
+                for e in check_mesh_topology(Context(stage, time), prim)]
+    return out
 
 
 def _float_attr(attr: Usd.Attribute) -> bool:

@@ -286,6 +286,84 @@ def test_usd_warnings_are_printed_once_each_after_the_command(small_shot_inputs,
     assert len(lines) == 1 and "Unable to open clip layer" in lines[0]
 
 
+def test_a_bake_at_another_density_authors_its_own_topology(small_shot_inputs, tmp_path):
+    """--samples other than the head's: the skin's faces, st and neutral points come with the
+    shot (they used to stay the head asset's, indexing past the baked points)."""
+    from pxr import Usd, UsdGeom
+
+    from lw_usd.usd import validate_stage
+
+    head, anim = small_shot_inputs                           # the head: 3 samples per patch
+    for chunk in ("1", "100"):                               # value clips, and inline
+        shot = tmp_path / f"s{chunk}.usd"
+        _bake(head, anim, shot, "--samples", "5", "--chunk", chunk)
+        baked = Usd.Stage.Open(str(shot))
+        mesh = UsdGeom.Mesh(baked.GetPrimAtPath("/Head/Skin"))
+        n = (18 * 5) * (4 * 5)
+        idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get())
+        assert len(mesh.GetPointsAttr().Get(2)) == n == idx.max() + 1
+        assert len(mesh.GetNormalsAttr().Get(2)) == n and len(mesh.GetPointsAttr().Get()) == n
+        assert len(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st").Get()) == n
+        assert mesh.GetSubdivisionSchemeAttr().Get() == "none"
+        assert validate_stage(shot) == []
+    # the validator sees a shot whose samples do not fit the topology it composes: 2 samples
+    # per patch (288 points) under the asset's faces (648 points)
+    _bake(head, anim, tmp_path / "s2.usd", "--samples", "2")
+    stage = Usd.Stage.Open(str(tmp_path / "s2.usd"))
+    asset_stage = Usd.Stage.Open(str(head))
+    asset = UsdGeom.Mesh(asset_stage.GetPrimAtPath("/Head/Skin"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Head/Skin"))
+    mesh.GetFaceVertexIndicesAttr().Set(asset.GetFaceVertexIndicesAttr().Get())
+    mesh.GetFaceVertexCountsAttr().Set(asset.GetFaceVertexCountsAttr().Get())
+    mesh.GetPointsAttr().Set(asset.GetPointsAttr().Get())
+    stage.GetRootLayer().Export(str(tmp_path / "bad.usd"))
+    found = validate_stage(tmp_path / "bad.usd")
+    assert any(f.rule == "lw:meshTopology" and "faceVertexIndices" in f.message for f in found)
+
+
+def test_chunked_cage_and_other_density_shots_animate(small_shot_inputs, tmp_path):
+    """The topology defaults of a chunked shot live in SHOT.chunks/skin.usdc: in the root layer
+    they were stronger than its value clips, so every frame showed the neutral cage (and the
+    normals of a mesh at another density were blocked)."""
+    from pxr import Usd, UsdGeom
+
+    head, anim = small_shot_inputs
+    for extra in (("--form", "cage"), ("--samples", "5")):
+        values = {}
+        for chunk in ("2", "100"):
+            shot = tmp_path / f"{extra[1]}_{chunk}.usd"
+            _bake(head, anim, shot, "--chunk", chunk, *extra)
+            stage = Usd.Stage.Open(str(shot))
+            mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Head/Skin"))
+            values[chunk] = [(np.asarray(mesh.GetPointsAttr().Get(t)),
+                              mesh.GetNormalsAttr().Get(t)) for t in (0, 3, 6)]
+        (p0, n0), (p3, n3), _ = values["2"]
+        assert np.abs(p3 - p0).max() > 1e-3                   # it moves
+        for (pc, nc), (pi, ni) in zip(values["2"], values["100"]):
+            assert np.array_equal(pc, pi)                      # chunked == inline
+            assert (nc is None) == (ni is None) == (extra[1] == "cage")
+            if nc is not None:
+                assert np.array_equal(np.asarray(nc), np.asarray(ni))
+    assert (tmp_path / "cage_2.chunks" / "skin.usdc").is_file()
+    _bake(head, anim, tmp_path / "cage_2.usd", "--chunk", "2")     # the mesh again: gone
+    assert not (tmp_path / "cage_2.chunks" / "skin.usdc").exists()
+
+
+def test_preview_of_many_frames_reads_them_in_batches_alike(small_shot_inputs, tmp_path,
+                                                            monkeypatch):
+    """A long frame list is read BATCH frames at a time, with one camera for all: the same
+    picture as reading them at once."""
+    from pipeline import preview
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "s.usd")
+    args = ["preview", str(tmp_path / "s.usd"), "--frames", "0:6", "--size", "32x32"]
+    assert main([*args, "-o", str(tmp_path / "once.png")]) == 0
+    monkeypatch.setattr(preview, "BATCH", 2)
+    assert main([*args, "-o", str(tmp_path / "batched.png")]) == 0
+    assert (tmp_path / "once.png").read_bytes() == (tmp_path / "batched.png").read_bytes()
+
+
 def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
     head, anim = small_shot_inputs
     _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
