@@ -114,17 +114,15 @@ BATCH = 48      # frames of geometry read at once (a long list would hold every 
 def _images(stage, frames: list[float], view: str, size: tuple[int, int]):
     """The frames' images, rendered one at a time; the shot's geometry is read ``BATCH``
     frames at a time (twice when there are more: once for the camera framing them all)."""
-    import numpy as np
-
-    from lw_usd.render import make_camera
+    from lw_usd.render import bounds_of, make_camera
     from lw_usd.usd.shot_io import read_shot_geometry
 
     batches = [frames[i:i + BATCH] for i in range(0, len(frames), BATCH)]
     if len(batches) == 1:
         yield from iter_frames(read_shot_geometry(stage, frames), view=view, size=size)
         return
-    boxes = np.stack([geometry_bounds(read_shot_geometry(stage, b)) for b in batches])
-    cam = make_camera(view, np.stack([boxes[:, 0].min(0), boxes[:, 1].max(0)]), size=size)
+    boxes = [geometry_bounds(read_shot_geometry(stage, b)) for b in batches]
+    cam = make_camera(view, bounds_of(boxes), size=size)     # the box around the boxes
     for b in batches:
         yield from iter_frames(read_shot_geometry(stage, b), view=view, size=size, camera=cam)
 

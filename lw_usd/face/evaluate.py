@@ -140,11 +140,10 @@ class HeadEvaluator:
         asset's ``lw:hbs:samplesPerPatch`` must author over the asset's skin."""
         if self.tessellation is None:
             raise FaceError("a cage evaluator has no tessellation")
-        tess, hs = self.tessellation, self.head.surface
-        st = np.asarray(tess.uv, np.float64) / np.asarray(hs.patch_dims, np.float64)
+        tess = self.tessellation
         neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
         return {"faceVertexCounts": tess.face_vertex_counts,
-                "faceVertexIndices": tess.face_vertex_indices, "st": st,
+                "faceVertexIndices": tess.face_vertex_indices, "st": tess.st,
                 "points": tess.points(neutral, dtype=np.float64).reshape(-1, 3),
                 "subdivisionScheme": "none"}
 

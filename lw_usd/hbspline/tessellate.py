@@ -85,6 +85,12 @@ class Tessellation:
     def n_points(self) -> int:
         return self.shape[0] * self.shape[1]
 
+    @property
+    def st(self) -> np.ndarray:
+        """Texture coordinates ``(n, 2)`` float64: ``uv`` over the level-0 patch counts, so the
+        whole surface spans ``[0, 1)`` (or ``[0, 1]`` along a clamped direction)."""
+        return np.asarray(self.uv, np.float64) / np.asarray(self._patches, np.float64)
+
     @cached_property
     def basis(self) -> sp.csr_matrix:
         """Sparse ``(n_points, n_cv)`` basis: ``points = basis @ net.reshape(-1, 3)``."""
@@ -175,26 +181,22 @@ class Tessellation:
         nus, nvs = self.shape
         xp, z0, zi = ws["xp"], ws["z0"], ws["zi"]
         np.take(src, gather, out=xp.reshape(-1), mode="clip")
-        _run(ws["v0"])
+        _run_ops(ws["v0"])
         for c in range(3):
             zi[..., c] = z0[c]
         direct = out_p.dtype == np.dtype(dtype) and out_p.flags.c_contiguous
         target = out_p if direct else ws["pi"]
         au = self._plan[0]
-        for (w, win, _), (r0, r1, *_) in zip(ws["p"], au.groups):
+        for (_, w, win, _), (r0, r1, *_) in zip(ws["p"], au.groups):
             np.matmul(w, win, out=_u_output(au, target, (0, 3 * nvs), 1, 3 * nvs, r0, r1))
         if not direct:
             out_p.reshape(nus, nvs, 3)[...] = target
         if not normals:
             return
-        _run(ws["v1"])
-        _run(ws["su"])
-        _run(ws["sv"])
-        n, s = ws["n"], ws["s"]
-        _normal_scale(ws["pu"], ws["pv"], n, ws["t"], s)
-        on = out_n.reshape(nus, nvs, 3)
-        for c in range(3):
-            np.multiply(n[c], s, out=on[..., c])
+        _run_ops(ws["v1"])
+        _run_ops(ws["su"])
+        _run_ops(ws["sv"])
+        _normal_scale(ws["pu"], ws["pv"], ws["n"], ws["t"], ws["s"], out_n.reshape(nus, nvs, 3))
 
     def evaluate_point_major(self, x: np.ndarray, nf: int, out: tuple[np.ndarray, ...], *,
                              dtype=np.float32, extent: np.ndarray | None = None
@@ -309,11 +311,8 @@ class Tessellation:
         _run_ops(ws["v1"])
         _run_ops(ws["u1"])
         _run_ops(ws["du"])
-        n, s = ws["n"], ws["s"]
-        _normal_scale(ws["su"], ws["sv"], n, ws["t"], s)
-        no = out[1][f0:f1].reshape(b, nus, nvs, 3)
-        for c in range(3):
-            np.multiply(n[c], s, out=no[..., c])
+        _normal_scale(ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"],
+                      out[1][f0:f1].reshape(b, nus, nvs, 3))
 
     def _stencil_workspace(self, dt: np.dtype, b: int) -> dict:
         """Per-thread buffers and operation lists of :meth:`_stencil_batch` for ``b`` frames."""
@@ -523,10 +522,11 @@ def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
 
 
 def _normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,
-                  s: np.ndarray) -> None:
+                  s: np.ndarray, out: np.ndarray | None = None) -> None:
     """``n = S_u x S_v`` and ``s = 1 / |n|`` from component-major derivatives ``(3, ...)``
     (``t``: scratch of one component's shape); ``|n|`` is clamped at 1e-10, so a degenerate
-    normal stays 0 when the caller multiplies ``n`` by ``s``."""
+    normal stays 0 when multiplied by ``s``. ``out`` (``(..., 3)``, interleaved), if given,
+    receives the unit normals ``n * s``."""
     for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
         np.multiply(su[a], sv[b], out=n[c])
         np.multiply(su[b], sv[a], out=t)
@@ -539,9 +539,13 @@ def _normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,
     np.maximum(s, 1e-20, out=s)
     np.sqrt(s, out=s)
     np.divide(1.0, s, out=s)
+    if out is not None:
+        for c in range(3):
+            np.multiply(n[c], s, out=out[..., c])
 
 
 def _run_ops(ops: list) -> None:
+    """Run precomputed ``(ufunc, a, b, out)`` operations (products, stencil adds)."""
     for f, a, b, o in ops:
         f(a, b, out=o)
 
@@ -633,7 +637,7 @@ def _v_products(av: _Axis, xp: np.ndarray, z: np.ndarray, deriv: int, dt: np.dty
         wt = np.ascontiguousarray((w1 if deriv else w0).transpose(0, 2, 1), dtype=dt)
         win = _strided(xp, c0, (av.blocks, rows, wt.shape[1]), (av.stride, npv, 1))
         dst = _strided(z, r0, (av.blocks, rows, r1 - r0), (av.s, nvs, 1))
-        out.append((win, wt, dst))
+        out.append((np.matmul, win, wt, dst))
     return out
 
 
@@ -650,7 +654,7 @@ def _u_products(au: _Axis, z: np.ndarray, zs: tuple[int, int, int, int], o: np.n
         win = _strided(z, c0 * zrow, (k, au.blocks, w.shape[2], cols),
                        (zslab, au.stride * zrow, zrow, 1))
         dst = None if o is None else _u_output(au, o, os_, k, cols, r0, r1)
-        out.append((w, win, dst))
+        out.append((np.matmul, w, win, dst))
     return out
 
 
@@ -677,11 +681,6 @@ def _coordinate_into(src: np.ndarray, dst: np.ndarray, c: int) -> None:
     """``dst[f, i, c] = src[i, f]``: one coordinate ``(n, nf)`` into frame-major ``(nf, n, 3)``."""
     n, nf = src.shape
     np.copyto(dst.reshape(nf, n, 3)[:, :, c], src.T)
-
-
-def _run(products: list) -> None:
-    for a, b, dst in products:
-        np.matmul(a, b, out=dst)
 
 
 def make_tessellation(hs: HierarchicalSurface, samples_per_patch: int = 32,

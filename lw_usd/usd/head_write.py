@@ -135,7 +135,7 @@ def define_skin(stage: Usd.Stage, path: Sdf.Path, head: Head, *,
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(Vt.Vec3fArray.FromNumpy(points)))
     mesh.CreateDisplayColorAttr(Vt.Vec3fArray([SKIN_COLOR]))
-    st = np.asarray(tess.uv, np.float64) / np.asarray(hs.patch_dims, np.float64)
+    st = tess.st
     UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
         "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
     ).Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(st, np.float32)))

@@ -228,6 +228,7 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
     layer.customLayerData = data
     head = Sdf.Path(head_prim)
     skin_spec = _over(layer, head.AppendChild(skin))
+    chunk_dir = Path(os.fspath(chunks[0])).absolute().parent if chunks else None
     if topology is not None and inline is not None:
         _author_topology(layer, skin_spec, topology)       # the samples beside them win
     elif topology is not None:
@@ -237,11 +238,11 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
             raise OutputError(f"@{target}@: a shot needs its samples inline or in chunk files")
         topo = Sdf.Layer.CreateAnonymous(".usdc")
         _author_topology(topo, _over(topo, head.AppendChild(skin)), topology)
-        topo_path = Path(os.fspath(chunks[0])).absolute().with_name("skin.usdc")
+        topo_path = chunk_dir / "skin.usdc"
         save_layer(topo, topo_path)
         layer.subLayerPaths.insert(0, rel(topo_path))
     elif chunks:                        # an earlier bake's, at another density or form
-        Path(os.fspath(chunks[0])).absolute().with_name("skin.usdc").unlink(missing_ok=True)
+        (chunk_dir / "skin.usdc").unlink(missing_ok=True)
     for name in sorted(xform_prims):
         spec = _over(layer, head.AppendChild(name))
         order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)
@@ -267,7 +268,7 @@ def write_shot(path: str | os.PathLike, *, sublayers: Sequence[str | os.PathLike
         for c in chunks:
             info = dict(Sdf.Layer.OpenAsAnonymous(os.fspath(c)).customLayerData).get(CHUNK_KEY)
             starts.append(float(info["start"]))
-    manifest_path = Path(os.fspath(chunks[0])).absolute().with_name("manifest.usda")
+    manifest_path = chunk_dir / "manifest.usda"
     clip_layers = [Sdf.Layer.OpenAsAnonymous(os.fspath(c)) for c in chunks[:1]]
     manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, Sdf.Path(head_prim))
     save_layer(manifest, manifest_path)
@@ -353,16 +354,15 @@ def clip_problems(stage: Usd.Stage, frames: Sequence[float] | None = None) -> li
                     continue
                 asset = assets[i]
                 path = asset.resolvedPath or os.fspath(
-                    Path(prim.GetStage().GetRootLayer().realPath or ".").parent / asset.path)
+                    Path(stage.GetRootLayer().realPath or ".").parent / asset.path)
                 if not Path(path).is_file():
                     out.append(ClipProblem(str(prim.GetPath()), path, (t0, t1), "missing"))
                     continue
                 try:
-                    ok = Sdf.Layer.OpenAsAnonymous(path) is not None
-                    reason = "not a USD layer"
+                    reason = None if Sdf.Layer.OpenAsAnonymous(path) else "not a USD layer"
                 except Exception as exc:  # noqa: BLE001 - pxr raises Tf.ErrorException
-                    ok, reason = False, tf_message(exc) if hasattr(exc, "args") else str(exc)
-                if not ok:
+                    reason = tf_message(exc)
+                if reason:
                     out.append(ClipProblem(str(prim.GetPath()), path, (t0, t1), reason))
     return out
 
