@@ -55,9 +55,15 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write(_usage())
             return 0
         if opt == "--version":
-            from lw_usd import __version__
+            from importlib.machinery import EXTENSION_SUFFIXES
+            from pathlib import Path
 
-            print(f"lw (langwidere) {__version__}")
+            import lw_usd
+
+            folder = Path(lw_usd.__file__).parent / "hbspline"
+            built = any((folder / f"_kernels{s}").exists() for s in EXTENSION_SUFFIXES)
+            kernels = "built" if built else "not built (no C compiler at install: numpy path)"
+            print(f"lw (langwidere) {lw_usd.__version__}, compiled kernels {kernels}")
             return 0
         if opt == "--verbose":
             verbose = True

@@ -26,6 +26,11 @@ try:  # scipy's kernel for csr @ dense that accumulates into a given output
 except ImportError:  # pragma: no cover - scipy without the private kernel
     _matvecs = None
 
+try:  # the compiled kernels (optional: built by `pip install` where a C compiler is)
+    from lw_usd.hbspline import _kernels
+except ImportError:  # pragma: no cover
+    _kernels = None
+
 __all__ = [
     "HierarchicalSurface",
     "make_hierarchy",
@@ -400,7 +405,21 @@ def _point_major(net: np.ndarray, lead: tuple, nf: int, dt: np.dtype) -> np.ndar
 
 
 def spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries)."""
+    """``out[...] = m @ x`` for C-contiguous 2-D ``x`` and ``out`` (no temporaries).
+
+    float64 with int32 indices goes to the compiled kernel where it is built (the same sums in
+    the same order as scipy's, without zero-filling ``out`` first), otherwise to scipy."""
+    if (_kernels is not None and m.dtype == np.float64 and x.dtype == np.float64
+            and out.dtype == np.float64 and m.indices.dtype == np.int32
+            and m.indptr.dtype == np.int32):
+        _kernels.csr_matmul(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data,
+                            x, out)
+        return out
+    return _spmm_scipy(m, x, out)
+
+
+def _spmm_scipy(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """:func:`spmm` by scipy (zero-fill, then its accumulating product)."""
     if _matvecs is None:  # pragma: no cover
         out[...] = m @ x
         return out

@@ -21,7 +21,7 @@ import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis
-from lw_usd.hbspline.hierarchy import HierarchicalSurface, spmm
+from lw_usd.hbspline.hierarchy import HierarchicalSurface, _kernels, spmm  # _kernels: or None
 
 __all__ = ["Tessellation", "make_tessellation", "cage_topology", "grid_quads"]
 
@@ -231,6 +231,10 @@ class Tessellation:
                 raise SurfaceError(f"outputs must be C-contiguous ({nf}, {self.n_points}, 3) "
                                    f"{dt}, got {o.shape} {o.dtype}")
         if self._stencils is not None:
+            if _kernels is not None and dt == np.float32 and x.dtype == np.float64:
+                for f0 in range(0, nf, _KERNEL_SUB):
+                    self._kernel_batch(x, nf, f0, min(nf, f0 + _KERNEL_SUB), out, extent)
+                return out
             for f0 in range(0, nf, _SUB):
                 self._stencil_batch(x, nf, f0, min(nf, f0 + _SUB), dt, out, extent)
             return out
@@ -313,6 +317,31 @@ class Tessellation:
         _run_ops(ws["du"])
         _normal_scale(ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"],
                       out[1][f0:f1].reshape(b, nus, nvs, 3))
+
+    def _kernel_batch(self, x: np.ndarray, nf: int, f0: int, f1: int,
+                      out: tuple[np.ndarray, ...], extent: np.ndarray | None) -> None:
+        """:meth:`_stencil_batch` (float64 nets, float32 outputs) by the compiled kernel
+        (``_kernels.c``): the same program, the same float32 operations in the same order,
+        so the same bits, in one pass over the block's nets instead of a dozen."""
+        nu, nv = self.net_shape
+        su, sv = self._stencils
+        npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
+        b = f1 - f0
+        key = ("kws", threading.get_ident(), b)
+        work = self._cache.get(key)
+        if work is None:
+            mine = [k for k in list(self._cache) if k[0] == "kws" and k[1] == key[1]]
+            for k in mine[: max(0, len(mine) - 1)]:     # two sizes: a full batch, a remainder
+                self._cache.pop(k, None)
+            row = self.shape[1] * 3 * b
+            work = self._cache[key] = np.empty(npv * 3 * b + (2 * npu + 6) * row, np.float32)
+        progs = self._cache.get("kprog")
+        if progs is None:
+            progs = self._cache["kprog"] = tuple(
+                _kernel_program(st, d) for st in (sv, su) for d in (0, 1))
+        k = float(np.float32(su.scale[0] * sv.scale[0]))
+        _kernels.stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, *progs, k, out[0],
+                                 out[1] if len(out) > 1 else None, extent, work)
 
     def _stencil_workspace(self, dt: np.dtype, b: int) -> dict:
         """Per-thread buffers and operation lists of :meth:`_stencil_batch` for ``b`` frames."""
@@ -421,6 +450,7 @@ class Tessellation:
 
 
 _SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache
+_KERNEL_SUB = 12  # frames per call of the compiled kernel (its working set ~2 MB)
 
 
 @dataclass(frozen=True)
@@ -486,12 +516,41 @@ def _make_stencil(b0: np.ndarray, b1: np.ndarray) -> _Stencil | None:
     return _Stencil(n_s, n_cv, pad, period, step, tuple(out_phases), tuple(scales))
 
 
+# the operations of a stencil program (shared with the compiled kernel, _kernels.c)
+_ADD2, _SUB2, _MUL1, _ADD, _SUB, _MULADD, _SCALE = range(7)
+
+
+def _stencil_program(st: _Stencil, deriv: int) -> list[list[tuple[int, int, int, float]]]:
+    """Per phase, the operations ``(op, a, b, coef)`` that make one sample of derivative
+    ``deriv`` from the padded CVs ``q * step + a`` (and ``+ b``): unit coefficients are adds
+    and subtracts; a sum starts from two of them where it can (the default's points: 3
+    operations, a derivative: 1). The numpy path (:func:`_stencil_ops`) and the compiled
+    kernel run the same program, so they give the same bits."""
+    phases = []
+    for taps, scale in st.phases[deriv]:
+        terms = sorted(taps, key=lambda term: (term[1] != 1.0, term[1] != -1.0))
+        (a0, c0), rest = terms[0], terms[1:]
+        prog = []
+        if c0 == 1.0 and rest and rest[0][1] in (1.0, -1.0):
+            a1, c1 = rest.pop(0)
+            prog.append((_ADD2 if c1 == 1.0 else _SUB2, a0, a1, 1.0))
+        else:
+            prog.append((_MUL1, a0, 0, c0))
+        for a, c in rest:
+            if c in (1.0, -1.0):
+                prog.append((_ADD if c == 1.0 else _SUB, a, 0, 1.0))
+            else:
+                prog.append((_MULADD, a, 0, c))
+        if scale is not None:
+            prog.append((_SCALE, 0, 0, scale))
+        phases.append(prog)
+    return phases
+
+
 def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
                  tmp: np.ndarray, axis: int, dt: np.dtype) -> list:
-    """Operations ``(ufunc, a, b, out)`` applying ``st`` along ``axis``: ``src`` is padded
-    along it, ``dst`` and ``tmp`` have the samples. Unit coefficients are adds and subtracts;
-    a sum starts from two of them where it can (the default's points: 3 operations, a
-    derivative: 1)."""
+    """Operations ``(ufunc, a, b, out)`` running :func:`_stencil_program` along ``axis``:
+    ``src`` is padded along it, ``dst`` and ``tmp`` have the samples."""
 
     def along(a, start, stride, count):
         idx = [slice(None)] * a.ndim
@@ -499,26 +558,36 @@ def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
         return a[tuple(idx)]
 
     ops = []
-    for r, (taps, scale) in enumerate(st.phases[deriv]):
+    for r, prog in enumerate(_stencil_program(st, deriv)):
         count = len(range(r, st.n_s, st.period))
         o, t = along(dst, r, st.period, count), along(tmp, r, st.period, count)
-        terms = sorted(((along(src, off, st.step, count), c) for off, c in taps),
-                       key=lambda term: (term[1] != 1.0, term[1] != -1.0))
-        (s0, c0), rest = terms[0], terms[1:]
-        if c0 == 1.0 and rest and rest[0][1] in (1.0, -1.0):
-            s1, c1 = rest.pop(0)
-            ops.append((np.add if c1 == 1.0 else np.subtract, s0, s1, o))
-        else:
-            ops.append((np.multiply, s0, dt.type(c0), o))
-        for s, c in rest:
-            if c in (1.0, -1.0):
-                ops.append((np.add if c == 1.0 else np.subtract, o, s, o))
-            else:
-                ops.append((np.multiply, s, dt.type(c), t))
+
+        def cv(off, count=count):
+            return along(src, off, st.step, count)
+
+        for op, a, b, c in prog:
+            if op in (_ADD2, _SUB2):
+                ops.append((np.add if op == _ADD2 else np.subtract, cv(a), cv(b), o))
+            elif op == _MUL1:
+                ops.append((np.multiply, cv(a), dt.type(c), o))
+            elif op in (_ADD, _SUB):
+                ops.append((np.add if op == _ADD else np.subtract, o, cv(a), o))
+            elif op == _MULADD:
+                ops.append((np.multiply, cv(a), dt.type(c), t))
                 ops.append((np.add, o, t, o))
-        if scale is not None:
-            ops.append((np.multiply, o, dt.type(scale), o))
+            else:
+                ops.append((np.multiply, o, dt.type(c), o))
     return ops
+
+
+def _kernel_program(st: _Stencil, deriv: int) -> tuple:
+    """:func:`_stencil_program` encoded for the compiled kernel."""
+    phases = _stencil_program(st, deriv)
+    starts = np.cumsum([0] + [len(p) for p in phases]).astype(np.intc)
+    flat = [ins for p in phases for ins in p]
+    code = np.array([(op, a, b) for op, a, b, _ in flat], np.intc).reshape(-1)
+    coef = np.array([c for *_, c in flat], np.float32)
+    return (st.period, st.step, st.pad[0], st.n_s, starts, code, coef)
 
 
 def _normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,

@@ -1,0 +1,402 @@
+/* Compiled kernel of the batched stencil tessellation (lw_usd.hbspline.tessellate).
+ *
+ * stencil_surface evaluates the points, unit normals and extents of a block of frames of a
+ * doubly periodic surface, given point-major float64 nets (the muscle rig's layout) and the
+ * four stencil programs of the tessellation (v basis, v derivative, u basis, u derivative).
+ * It performs, element by element, exactly the float32 operations of the numpy path
+ * (Tessellation._stencil_batch and _normal_scale) in the same order, so both give the same
+ * bits: build with floating-point contraction off (no fused multiply-add) and without
+ * fast-math. What it saves is memory traffic: the numpy path makes a dozen whole-array passes
+ * per frame; here each net row is smoothed along v once and each output point is computed
+ * from a few cached rows, in one pass.
+ *
+ * A program is (period, step, pad0, n_samples, starts int32[period + 1], code int32[3 * m],
+ * coef float32[m]): sample j = q * period + r runs the instructions starts[r] .. starts[r+1]-1,
+ * each (op, a, b) with a and b indexing the padded CV axis at q * step + a (minus pad0, wrapped
+ * onto the net). The ops are those of tessellate._stencil_program.
+ *
+ * Licensed under the Apache License, Version 2.0.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { OP_ADD2 = 0, OP_SUB2 = 1, OP_MUL1 = 2, OP_ADD = 3, OP_SUB = 4, OP_MULADD = 5,
+       OP_SCALE = 6 };
+
+typedef struct {
+    int period, step, pad0, n_s, n_ins;
+    const int *starts, *code;
+    const float *coef;
+    Py_buffer b_starts, b_code, b_coef;
+} Program;
+
+static void release(Program *p)
+{
+    if (p->b_starts.obj) PyBuffer_Release(&p->b_starts);
+    if (p->b_code.obj) PyBuffer_Release(&p->b_code);
+    if (p->b_coef.obj) PyBuffer_Release(&p->b_coef);
+}
+
+static int parse_program(PyObject *obj, Program *p, const char *what)
+{
+    memset(p, 0, sizeof(*p));
+    if (!PyArg_ParseTuple(obj, "iiiiy*y*y*", &p->period, &p->step, &p->pad0, &p->n_s,
+                          &p->b_starts, &p->b_code, &p->b_coef))
+        return 0;
+    p->starts = (const int *)p->b_starts.buf;
+    p->code = (const int *)p->b_code.buf;
+    p->coef = (const float *)p->b_coef.buf;
+    p->n_ins = (int)(p->b_coef.len / (Py_ssize_t)sizeof(float));
+    if (p->period < 1 || p->step < 0 || p->n_s < 1
+        || p->b_starts.len != (Py_ssize_t)sizeof(int) * (p->period + 1)
+        || p->b_code.len != (Py_ssize_t)sizeof(int) * 3 * p->n_ins
+        || p->starts[0] != 0 || p->starts[p->period] != p->n_ins) {
+        PyErr_Format(PyExc_ValueError, "stencil_surface: malformed %s program", what);
+        return 0;
+    }
+    for (int r = 0; r < p->period; r++) {
+        if (p->starts[r] >= p->starts[r + 1] || p->starts[r + 1] > p->n_ins
+            || p->code[3 * p->starts[r]] > OP_MUL1) {
+            PyErr_Format(PyExc_ValueError, "stencil_surface: malformed %s program", what);
+            return 0;
+        }
+        for (int m = p->starts[r]; m < p->starts[r + 1]; m++) {
+            const int op = p->code[3 * m];
+            if (op < OP_ADD2 || op > OP_SCALE || (m > p->starts[r] && op <= OP_MUL1)) {
+                PyErr_Format(PyExc_ValueError, "stencil_surface: malformed %s program", what);
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+static inline int wrap(long i, int n)
+{
+    long m = i % n;
+    return (int)(m < 0 ? m + n : m);
+}
+
+/* Run program p along a padded axis of vectors: sample j = q * period + r of out (vectors
+ * of len floats, stride len) from the padded source vectors src[(q * step + a) * len ...].
+ * For period 1 and step 1 every instruction is one contiguous loop over all samples. */
+static void run_program(const Program *p, const float *src, int len, float *out)
+{
+    const int per = p->period, n_s = p->n_s;
+    for (int r = 0; r < per; r++) {
+        const int count = (n_s - r + per - 1) / per;
+        const long stride_o = (long)per * len, stride_s = (long)p->step * len;
+        const long n = (per == 1 && p->step == 1) ? (long)count * len : len;
+        const int reps = (per == 1 && p->step == 1) ? 1 : count;
+        for (int ins = p->starts[r]; ins < p->starts[r + 1]; ins++) {
+            const int op = p->code[3 * ins];
+            const float c = p->coef[ins];
+            for (int q = 0; q < reps; q++) {
+                float *o = out + (long)r * len + q * stride_o;
+                const float *sa = src + (long)p->code[3 * ins + 1] * len + q * stride_s;
+                const float *sb = src + (long)p->code[3 * ins + 2] * len + q * stride_s;
+                switch (op) {
+                case OP_ADD2: for (long e = 0; e < n; e++) o[e] = sa[e] + sb[e]; break;
+                case OP_SUB2: for (long e = 0; e < n; e++) o[e] = sa[e] - sb[e]; break;
+                case OP_MUL1: for (long e = 0; e < n; e++) o[e] = sa[e] * c; break;
+                case OP_ADD: for (long e = 0; e < n; e++) o[e] = o[e] + sa[e]; break;
+                case OP_SUB: for (long e = 0; e < n; e++) o[e] = o[e] - sa[e]; break;
+                case OP_MULADD:
+                    for (long e = 0; e < n; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
+                    break;
+                default: for (long e = 0; e < n; e++) o[e] = o[e] * c; break;
+                }
+            }
+        }
+    }
+}
+
+
+typedef struct {
+    const double *x;
+    float *pts, *nrm, *ext, *work;
+    const Program *v0, *v1, *u0, *u1;
+    int nu, nv, npu, npv, nf, f0, f1;
+    float k;
+} Block;
+
+/* The arithmetic of stencil_surface (arguments checked, no Python objects touched). On x86-64
+ * Linux it is also built for AVX2 and picked at load time: the same IEEE operations on wider
+ * vectors (contraction stays off), so the same bits. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void surface_block(const Block *g)
+{
+    const double *x = g->x;
+    float *pts = g->pts, *nrm = g->nrm, *ext = g->ext;
+    const Program *v0 = g->v0, *v1 = g->v1, *u0 = g->u0, *u1 = g->u1;
+    const int nu = g->nu, nv = g->nv, npu = g->npu, npv = g->npv, nf = g->nf, f0 = g->f0;
+    const float k = g->k;
+    const int normals = nrm != NULL, extents = ext != NULL;
+    const int nvs = v0->n_s, nus = u0->n_s;
+    const long npts = (long)nus * nvs;
+    const int b = g->f1 - f0, len = 3 * b;
+    const long row_len = (long)nvs * len;
+    float *XP = g->work;                        /* one padded net row, float32 */
+    float *A = XP + (long)npv * len, *D = A + (long)npu * row_len;
+    float *P = D + (long)npu * row_len, *SU = P + row_len, *SV = SU + row_len;
+    float *N = SV + row_len, *LO = N + row_len, *HI = LO + row_len;
+    const long cv_stride = (long)nf * 3;
+    const int pu0 = u0->pad0, pv0 = v0->pad0;
+    int any_nan = 0;
+
+    /* v pass: every net row once (padded rows are copies of the rows they wrap), the block's
+     * frames side by side */
+    for (int row = 0; row < nu; row++) {
+        const double *xrow = x + (long)row * nv * cv_stride + (long)f0 * 3;
+        for (int col = 0; col < npv; col++) {
+            const double *src = xrow + (long)wrap(col - pv0, nv) * cv_stride;
+            float *dst = XP + (long)col * len;
+            for (int e = 0; e < len; e++) dst[e] = (float)src[e];
+        }
+        run_program(v0, XP, len, A + (long)(row + pu0) * row_len);
+        if (normals) run_program(v1, XP, len, D + (long)(row + pu0) * row_len);
+    }
+    for (int pr = 0; pr < npu; pr++) {          /* the padded rows */
+        const int src = wrap(pr - pu0, nu) + pu0;
+        if (pr == src) continue;
+        memcpy(A + (long)pr * row_len, A + (long)src * row_len, sizeof(float) * row_len);
+        if (normals)
+            memcpy(D + (long)pr * row_len, D + (long)src * row_len, sizeof(float) * row_len);
+    }
+    /* u pass, one output row at a time, every frame at once: P[(j * b + fb) * 3 + c] */
+    Program u0_row = *u0, u1_row = *u1;
+    u0_row.n_s = u1_row.n_s = 1;
+    for (int i = 0; i < nus; i++) {
+        /* output row i is phase r, repeat q of the u programs: shift the source by q rows */
+        const int r = i % u0->period, q = i / u0->period;
+        const int ru = i % u1->period, qu = i / u1->period;
+        Program pu = u0_row, pd = u1_row;
+        pu.starts = u0->starts + r;
+        pu.period = 1;
+        pd.starts = u1->starts + ru;
+        pd.period = 1;
+        run_program(&pu, A + (long)q * u0->step * row_len, (int)row_len, P);
+        if (extents) {
+            if (i == 0)
+                for (long m = 0; m < row_len; m++) { LO[m] = P[m]; HI[m] = P[m]; }
+            else
+                for (long m = 0; m < row_len; m++) {
+                    const float v = P[m];
+                    LO[m] = v < LO[m] ? v : LO[m];
+                    HI[m] = v > HI[m] ? v : HI[m];
+                }
+            int nan = 0;
+            for (long m = 0; m < row_len; m++) nan |= P[m] != P[m];
+            any_nan |= nan;
+        }
+        if (normals) {
+            run_program(&pd, A + (long)qu * u1->step * row_len, (int)row_len, SU);
+            run_program(&pu, D + (long)q * u0->step * row_len, (int)row_len, SV);
+            const long m3 = row_len / 3;
+            for (long m = 0; m < m3; m++) {      /* _normal_scale, operation by operation */
+                const float *a = SU + 3 * m, *d = SV + 3 * m;
+                float t, s, n0, n1, n2;
+                n0 = a[1] * d[2]; t = a[2] * d[1]; n0 = n0 - t;
+                s = n0 * n0;
+                n1 = a[2] * d[0]; t = a[0] * d[2]; n1 = n1 - t;
+                t = n1 * n1; s = s + t;
+                n2 = a[0] * d[1]; t = a[1] * d[0]; n2 = n2 - t;
+                t = n2 * n2; s = s + t;
+                s = (s > 1e-20f || s != s) ? s : 1e-20f;
+                s = sqrtf(s);
+                s = 1.0f / s;
+                N[3 * m] = n0 * s;
+                N[3 * m + 1] = n1 * s;
+                N[3 * m + 2] = n2 * s;
+            }
+        }
+        for (int fb = 0; fb < b; fb++) {
+            const long f = f0 + fb;
+            float *po = pts + (f * npts + (long)i * nvs) * 3;
+            for (int j = 0; j < nvs; j++)
+                for (int c = 0; c < 3; c++)
+                    po[j * 3 + c] = P[((long)j * b + fb) * 3 + c] * k;
+            if (normals) {
+                float *no = nrm + (f * npts + (long)i * nvs) * 3;
+                for (int j = 0; j < nvs; j++)
+                    for (int c = 0; c < 3; c++) no[j * 3 + c] = N[((long)j * b + fb) * 3 + c];
+            }
+        }
+    }
+    if (extents)
+        for (int fb = 0; fb < b; fb++)
+            for (int c = 0; c < 3; c++) {
+                float mn = LO[fb * 3 + c], mx = HI[fb * 3 + c];
+                for (int j = 1; j < nvs; j++) {
+                    const float lo = LO[((long)j * b + fb) * 3 + c];
+                    const float hi = HI[((long)j * b + fb) * 3 + c];
+                    mn = lo < mn ? lo : mn;
+                    mx = hi > mx ? hi : mx;
+                }
+                if (any_nan) {   /* numpy's min and max propagate a NaN: so do these */
+                    const float *po = pts + (f0 + fb) * npts * 3 + c;
+                    for (long m = 0; m < npts; m++)
+                        if (po[3 * m] != po[3 * m]) { mn = mx = po[3 * m]; break; }
+                }
+                ext[(f0 + fb) * 6 + c] = mn * k;
+                ext[(f0 + fb) * 6 + 3 + c] = mx * k;
+            }
+}
+
+static PyObject *stencil_surface(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer bx = {0}, bp = {0}, bn = {0}, be = {0}, bw = {0};
+    PyObject *progs[4], *nrm_obj, *ext_obj;
+    int nu, nv, nf, f0, f1, npu, npv;
+    float k;
+    Program prog[4];
+    int have[4] = {0, 0, 0, 0};
+    PyObject *result = NULL;
+    static const char *names[4] = {"v", "v derivative", "u", "u derivative"};
+
+    if (!PyArg_ParseTuple(args, "y*iiiiiiiOOOOfw*OOw*", &bx, &nu, &nv, &npu, &npv, &nf, &f0,
+                          &f1, &progs[0], &progs[1], &progs[2], &progs[3], &k, &bp, &nrm_obj,
+                          &ext_obj, &bw))
+        return NULL;
+    for (int i = 0; i < 4; i++) {
+        if (!parse_program(progs[i], &prog[i], names[i])) goto done;
+        have[i] = 1;
+    }
+    const int normals = nrm_obj != Py_None, extents = ext_obj != Py_None;
+    if (normals && PyObject_GetBuffer(nrm_obj, &bn, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    if (extents && PyObject_GetBuffer(ext_obj, &be, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    const Program *v0 = &prog[0], *v1 = &prog[1], *u0 = &prog[2], *u1 = &prog[3];
+    const int nvs = v0->n_s, nus = u0->n_s;
+    const long npts = (long)nus * nvs;
+    if (nu < 1 || nv < 1 || nf < 1 || f0 < 0 || f1 > nf || f0 >= f1 || npu < nu || npv < nv
+        || v1->n_s != nvs || u1->n_s != nus || v0->pad0 != v1->pad0 || u0->pad0 != u1->pad0
+        || bx.len != (Py_ssize_t)sizeof(double) * nu * nv * nf * 3
+        || bp.len != (Py_ssize_t)sizeof(float) * nf * npts * 3
+        || (normals && bn.len != bp.len)
+        || (extents && be.len != (Py_ssize_t)sizeof(float) * nf * 6)) {
+        PyErr_SetString(PyExc_ValueError, "stencil_surface: inconsistent shapes");
+        goto done;
+    }
+    for (int i = 0; i < 4; i++) {      /* every tap inside the padded axis */
+        const Program *p = &prog[i];
+        const int n_pad = i < 2 ? npv : npu;
+        for (int r = 0; r < p->period; r++) {
+            const long last = (long)((p->n_s - 1 - r) / p->period) * p->step;
+            for (int m = p->starts[r]; m < p->starts[r + 1]; m++) {
+                const int op = p->code[3 * m], a = p->code[3 * m + 1], b = p->code[3 * m + 2];
+                const int uses_b = op == OP_ADD2 || op == OP_SUB2;
+                if (op != OP_SCALE && (a < 0 || last + a >= n_pad
+                                       || (uses_b && (b < 0 || last + b >= n_pad)))) {
+                    PyErr_Format(PyExc_ValueError, "stencil_surface: %s program reads past "
+                                 "its padded axis", names[i]);
+                    goto done;
+                }
+            }
+        }
+    }
+    const int b = f1 - f0, len = 3 * b;
+    const long row_len = (long)nvs * len;       /* a smoothed row: the block's frames */
+    const long need = (long)npv * len + 2L * npu * row_len + 6L * row_len;
+    if (bw.len < (Py_ssize_t)sizeof(float) * need) {
+        PyErr_SetString(PyExc_ValueError, "stencil_surface: workspace too small");
+        goto done;
+    }
+    Block blk = {(const double *)bx.buf, (float *)bp.buf, normals ? (float *)bn.buf : NULL,
+                 extents ? (float *)be.buf : NULL, (float *)bw.buf, v0, v1, u0, u1,
+                 nu, nv, npu, npv, nf, f0, f1, k};
+    Py_BEGIN_ALLOW_THREADS
+    surface_block(&blk);
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < 4; i++) if (have[i]) release(&prog[i]);
+    if (bx.obj) PyBuffer_Release(&bx);
+    if (bp.obj) PyBuffer_Release(&bp);
+    if (bn.obj) PyBuffer_Release(&bn);
+    if (be.obj) PyBuffer_Release(&be);
+    if (bw.obj) PyBuffer_Release(&bw);
+    return result;
+}
+
+/* out = m @ x for a CSR matrix (int32 indices, float64 data) and C-contiguous float64
+ * x (n_col, n_vecs), out (n_row, n_vecs): each output row starts at zero and accumulates its
+ * entries in index order, product then sum, as scipy's csr_matvecs does into a zero-filled
+ * output (the same bits), without the separate pass that zero-fills it. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void csr_rows(long n_row, long n_vecs, const int *indptr, const int *indices,
+                     const double *data, const double *x, double *out)
+{
+    for (long i = 0; i < n_row; i++) {
+        double *y = out + i * n_vecs;
+        for (long e = 0; e < n_vecs; e++) y[e] = 0.0;
+        for (int jj = indptr[i]; jj < indptr[i + 1]; jj++) {
+            const double a = data[jj];
+            const double *xr = x + (long)indices[jj] * n_vecs;
+            for (long e = 0; e < n_vecs; e++) { const double t = a * xr[e]; y[e] = y[e] + t; }
+        }
+    }
+}
+
+static PyObject *csr_matmul(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer bi = {0}, bj = {0}, bd = {0}, bx = {0}, bo = {0};
+    long n_row, n_col, n_vecs;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "llly*y*y*y*w*", &n_row, &n_col, &n_vecs, &bi, &bj, &bd, &bx,
+                          &bo))
+        return NULL;
+    const int *indptr = (const int *)bi.buf, *indices = (const int *)bj.buf;
+    const long nnz = (long)(bj.len / (Py_ssize_t)sizeof(int));
+    int ok = n_row >= 0 && n_col >= 0 && n_vecs >= 0
+             && bi.len == (Py_ssize_t)sizeof(int) * (n_row + 1)
+             && bd.len == (Py_ssize_t)sizeof(double) * nnz
+             && bx.len == (Py_ssize_t)sizeof(double) * n_col * n_vecs
+             && bo.len == (Py_ssize_t)sizeof(double) * n_row * n_vecs
+             && indptr[0] == 0 && indptr[n_row] == nnz;
+    for (long i = 0; ok && i < n_row; i++) ok = indptr[i] <= indptr[i + 1];
+    for (long jj = 0; ok && jj < nnz; jj++) ok = indices[jj] >= 0 && indices[jj] < n_col;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "csr_matmul: inconsistent shapes");
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    csr_rows(n_row, n_vecs, indptr, indices, (const double *)bd.buf, (const double *)bx.buf,
+             (double *)bo.buf);
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&bi);
+    PyBuffer_Release(&bj);
+    PyBuffer_Release(&bd);
+    PyBuffer_Release(&bx);
+    PyBuffer_Release(&bo);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"stencil_surface", stencil_surface, METH_VARARGS,
+     "stencil_surface(x, nu, nv, nf, f0, f1, v0, v1, u0, u1, k, points, normals, extent, work)\n"
+     "Points, unit normals (or None) and extents (or None) of frames f0..f1-1."},
+    {"csr_matmul", csr_matmul, METH_VARARGS,
+     "csr_matmul(n_row, n_col, n_vecs, indptr, indices, data, x, out)\n"
+     "out = m @ x for a CSR matrix (int32 indices, float64), C-contiguous float64 x, out."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels",
+                                    "Compiled kernels of lw_usd.hbspline.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }

@@ -1,0 +1,160 @@
+"""The compiled kernels (lw_usd/hbspline/_kernels.c) give the bits of the numpy/scipy paths."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from geometry_fixtures import random_offsets, torus_base
+
+from lw_usd.hbspline import hierarchy as hier
+from lw_usd.hbspline import make_hierarchy, make_operators, make_tessellation, push_down
+from lw_usd.hbspline import tessellate as tessmod
+
+kernels = hier._kernels
+needs_kernels = pytest.mark.skipif(kernels is None, reason="compiled kernels not built")
+
+
+def test_kernels_are_built_where_a_compiler_is():
+    """`pip install` builds the kernels where it finds a C compiler (the extension is
+    optional, so a missing build would otherwise only show as a slower bake)."""
+    if not sys.platform.startswith("linux") or not any(
+            shutil.which(c) for c in ("cc", "gcc", "clang")):
+        pytest.skip("no C compiler here: the numpy path is used")
+    assert kernels is not None
+    assert tessmod._kernels is kernels
+
+
+def _torus(seed=3, nu=7, nv=5, levels=4):
+    base = torus_base(nu, nv) + np.random.default_rng(seed).normal(scale=0.3, size=(nu, nv, 3))
+    hs = make_hierarchy(base, levels=levels, periodic=(True, True))
+    counts = [min(25 * 2**k, int(np.prod(hs.grid_shape(k))) // 2) for k in range(1, levels)]
+    lv, ij, vals = random_offsets(hs, counts, seed=seed)
+    return make_hierarchy(base, levels=levels, periodic=(True, True), offset_levels=lv,
+                          offset_indices=ij, offset_values=vals)
+
+
+def _point_major(nets: np.ndarray) -> np.ndarray:
+    f = nets.shape[0]
+    return np.ascontiguousarray(nets.reshape(f, -1, 3).transpose(1, 0, 2).reshape(-1, f * 3))
+
+
+def _numpy_path(tess, x, nf, normals=True, extent=True):
+    n = tess.n_points
+    out = tuple(np.full((nf, n, 3), 7.0, np.float32) for _ in range(2 if normals else 1))
+    ext = np.full((nf, 2, 3), 7.0, np.float32) if extent else None
+    for f0 in range(0, nf, tessmod._SUB):
+        tess._stencil_batch(x, nf, f0, min(nf, f0 + tessmod._SUB), np.dtype(np.float32), out,
+                            ext)
+    return out, ext
+
+
+def _kernel_path(tess, x, nf, normals=True, extent=True):
+    n = tess.n_points
+    out = tuple(np.full((nf, n, 3), 7.0, np.float32) for _ in range(2 if normals else 1))
+    ext = np.full((nf, 2, 3), 7.0, np.float32) if extent else None
+    tess.evaluate_point_major(x, nf, out, dtype=np.float32, extent=ext)
+    return out, ext
+
+
+@needs_kernels
+@pytest.mark.parametrize("samples, level, frames", [
+    (4, 3, 1), (5, 3, 5), (8, 2, 13), (3, 3, 12), (12, 2, 2), (16, 3, 25)])
+def test_stencil_kernel_gives_the_numpy_bits(samples, level, frames):
+    """Points, normals and extents of the compiled stencil tessellation equal the numpy
+    stencil path bit for bit: any samples per patch, blocks longer than a kernel call and a
+    remainder, a net with a degenerate (zero) normal."""
+    hs = _torus()
+    net = push_down(make_operators(hs))[level]
+    tess = make_tessellation(hs, samples, level=level)
+    assert tess._stencils is not None
+    rng = np.random.default_rng(samples)
+    nets = np.stack([net + rng.normal(0.0, 0.05, net.shape) for _ in range(frames)])
+    nets[0, 2:10] = nets[0, 2]      # rows of equal CVs: points between them have S_u = 0
+    x = _point_major(nets)
+    for normals, extent in ((True, True), (False, True), (True, False)):
+        (p0, *n0), e0 = _numpy_path(tess, x, frames, normals, extent)
+        (p1, *n1), e1 = _kernel_path(tess, x, frames, normals, extent)
+        assert np.array_equal(p0, p1)
+        if normals:
+            assert np.array_equal(n0[0], n1[0])
+        if extent:
+            assert np.array_equal(e0, e1)
+    zero = np.all(n1[0] == 0.0, axis=2) if normals else None
+    assert zero is None or zero.any()          # the degenerate normals are there, and 0
+
+
+@needs_kernels
+def test_stencil_kernel_propagates_nan_like_numpy():
+    hs = _torus()
+    net = push_down(make_operators(hs))[2]
+    tess = make_tessellation(hs, 4, level=2)
+    nets = np.stack([net, net])
+    nets[1, 3, 2, 1] = np.nan
+    x = _point_major(nets)
+    (p0, n0), e0 = _numpy_path(tess, x, 2)
+    (p1, n1), e1 = _kernel_path(tess, x, 2)
+    assert np.array_equal(p0, p1, equal_nan=True) and np.array_equal(n0, n1, equal_nan=True)
+    assert np.array_equal(e0, e1, equal_nan=True)
+    assert np.isnan(e1[1, :, 1]).all() and np.isfinite(e1[0]).all()
+
+
+@needs_kernels
+def test_stencil_kernel_refuses_what_it_cannot_do():
+    hs = _torus()
+    tess = make_tessellation(hs, 4, level=2)
+    net = push_down(make_operators(hs))[2]
+    x = _point_major(net[None])
+    nu, nv = tess.net_shape
+    su, sv = tess._stencils
+    npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
+    progs = [tessmod._kernel_program(st, d) for st in (sv, su) for d in (0, 1)]
+    n = tess.n_points
+    pts = np.empty((1, n, 3), np.float32)
+    work = np.empty(10**6, np.float32)
+    args = (x, nu, nv, npu, npv, 1, 0, 1)
+    kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work)
+    bad = list(progs[0])
+    bad[5] = bad[5].copy()
+    bad[5][1] = npv + 5                                   # a tap past the padded axis
+    with pytest.raises(ValueError, match="reads past"):
+        kernels.stencil_surface(*args, tuple(bad), *progs[1:], 1.0, pts, None, None, work)
+    with pytest.raises(ValueError, match="workspace too small"):
+        kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:10])
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        kernels.stencil_surface(*args, *progs, 1.0, pts[:, :-1], None, None, work)
+    with pytest.raises((ValueError, BufferError, TypeError)):
+        kernels.stencil_surface(x[:, ::2], *args[1:], *progs, 1.0, pts, None, None, work)
+
+
+@needs_kernels
+def test_csr_kernel_gives_scipy_bits():
+    """The compiled sparse product equals scipy's, bit for bit (signed zeros, empty rows and
+    the refinement operators of a hierarchy included)."""
+    rng = np.random.default_rng(5)
+    mats = [sp.random(300, 200, density=0.03, format="csr", random_state=1)]
+    mats[0].data -= 0.5
+    mats.append(sp.csr_matrix((np.array([1.0, -2.0]), ([0, 3], [7, 7])), shape=(6, 200)))
+    ops = make_operators(_torus())
+    plans = hier._plans(ops, np.dtype(np.float64))
+    mats += [plans[k][name] for k in range(1, len(plans)) for name in ("refine_v", "refine_u")
+             if name in plans[k]]
+    for m in mats:
+        m = sp.csr_matrix(m)
+        for width in (1, 3, 36):
+            x = rng.standard_normal((m.shape[1], width))
+            x[7] = -0.0
+            a = np.full((m.shape[0], width), 9.0)
+            b = np.full((m.shape[0], width), 9.0)
+            hier.spmm(m, x, a)
+            hier._spmm_scipy(m, x, b)
+            assert np.array_equal(a, b)
+            assert np.array_equal(np.signbit(a), np.signbit(b))
+    m = mats[0]
+    x = rng.standard_normal((m.shape[1], 4))
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        kernels.csr_matmul(m.shape[0], m.shape[1] - 1, 4, m.indptr, m.indices, m.data,
+                           x[:-1], np.empty((m.shape[0], 4)))
