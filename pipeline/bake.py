@@ -120,23 +120,103 @@ def _compose(head: str, anims):
 _JOB_CACHE: dict = {}
 _EVALUATORS: dict = {}        # (head digest, form, samples) -> HeadEvaluator, most recent last
 _MAX_EVALUATORS = 2
+_MAX_CACHED_FILES = 8         # evaluators kept on disk (~20 MB each for the default head)
 
 
 def _evaluator(head, form: str, samples: int | None):
     """The head's evaluator, reused while the same head (by content) is baked again in this
-    process: a worker or a session baking many shots of one character builds it once."""
+    process (a worker or a session baking many shots of one character builds it once), and
+    across processes from the cache folder (:func:`~pipeline.common.cache_dir`): building one
+    takes ~0.2 s for the default head, loading it ~15 ms."""
     import pickle
-
-    from lw_usd.face.evaluate import make_head_evaluator
 
     key = (hashlib.sha256(pickle.dumps(head, protocol=5)).hexdigest(), form, samples)
     ev = _EVALUATORS.pop(key, None)
     if ev is None:
+        ev = _cached_evaluator(key)
+    if ev is None:
+        from lw_usd.face.evaluate import make_head_evaluator
+
         ev = make_head_evaluator(head, form=form, samples_per_patch=samples)
+        _cache_evaluator(key, ev)
     _EVALUATORS[key] = ev
     while len(_EVALUATORS) > _MAX_EVALUATORS:
         _EVALUATORS.pop(next(iter(_EVALUATORS)))
     return ev
+
+
+_CODE: list[str] = []
+
+
+def _evaluator_file(key) -> Path | None:
+    """The cache file of an evaluator: named by the head's content, form and density, the
+    versions of Python, numpy and scipy (pickles are theirs) and the source of the code that
+    builds evaluators (so a changed rig never loads an old one)."""
+    from pipeline.common import cache_dir
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    if not _CODE:
+        import numpy
+        import scipy
+
+        import lw_usd
+
+        h = hashlib.sha256(f"{sys.version_info[:2]}|{numpy.__version__}|{scipy.__version__}|"
+                           f"{lw_usd.__version__}".encode())
+        root = Path(lw_usd.__file__).parent
+        for part in ("hbspline", "muscles", "face"):
+            for src in sorted((root / part).rglob("*.py")):
+                h.update(src.relative_to(root).as_posix().encode() + b"\0" + src.read_bytes())
+        _CODE.append(h.hexdigest()[:16])
+    name = hashlib.sha256(f"{key}|{_CODE[0]}".encode()).hexdigest()[:32]
+    return folder / "evaluators" / f"{name}.pickle"
+
+
+def _cached_evaluator(key):
+    """The evaluator from the cache folder, or None (no cache, no file, or one that does not
+    load: it is rebuilt and rewritten)."""
+    import pickle
+
+    path = _evaluator_file(key)
+    if path is None:
+        return None
+    try:
+        with open(path, "rb") as fh:
+            ev = pickle.load(fh)
+        os.utime(path)                          # most recently used: pruned last
+    except Exception:  # noqa: BLE001 - missing, truncated, from another build: rebuild
+        return None
+    from lw_usd.face.evaluate import HeadEvaluator
+
+    return ev if isinstance(ev, HeadEvaluator) else None
+
+
+def _cache_evaluator(key, ev) -> None:
+    """Write the evaluator to the cache folder (atomically; a folder that cannot be written
+    only means no cache) and keep the :data:`_MAX_CACHED_FILES` most recently used."""
+    import pickle
+    import tempfile
+
+    path = _evaluator_file(key)
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(ev, fh, protocol=5)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        files = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def _job(spec: BakeSpec, stage=None, head=None):

@@ -15,7 +15,7 @@ from pathlib import Path
 from lw_usd.errors import OutputError, UsageError
 
 __all__ = ["make_parser", "atomic_path", "check_output", "Progress", "print_json",
-           "keep_freed_memory"]
+           "keep_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -151,3 +151,22 @@ def keep_freed_memory() -> bool:
                 bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     _KEPT.append(ok)
     return ok
+
+
+_CACHE_OFF = ("", "0", "off", "no", "none", "false")
+
+
+def cache_dir() -> Path | None:
+    """Where ``lw`` keeps what it derives from a head between runs (the bake's precomputed
+    evaluators), or None when caching is off.
+
+    ``LW_CACHE_DIR`` names the folder (``off``, ``0`` or empty: no cache); otherwise
+    ``$XDG_CACHE_HOME/langwidere``, ``~/.cache/langwidere`` (``%LOCALAPPDATA%`` on Windows).
+    """
+    env = os.environ.get("LW_CACHE_DIR")
+    if env is not None:
+        return None if env.strip().lower() in _CACHE_OFF else Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base and sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA")
+    return Path(base or Path.home() / ".cache") / "langwidere"

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+# no test writes into the user's cache folder (tests of the cache set their own); `lw`
+# subprocesses inherit this
+os.environ["LW_CACHE_DIR"] = "off"
 from geometry_fixtures import random_offsets, torus_base
 
 
