@@ -496,16 +496,32 @@ def run_bake(args) -> dict:
     from lw_usd.usd import read_head
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
+    composed = _Composed(stage, head)
+    del stage
     client = _dask_client(args.scheduler) if args.scheduler else None
     try:
-        return _bake(args, out, inputs, first, last, fps, client, t0, stage, head)
+        return _bake(args, out, inputs, first, last, fps, client, t0, composed)
     finally:
         if client is not None:
             client.close()
 
 
+class _Composed:
+    """The parent's composed inputs and its head: the stage is dropped once this process's job
+    is built from it (the animation arrays are read; a long take's layer is tens of MB that
+    pxr would otherwise hold while the bake authors)."""
+
+    def __init__(self, stage, head):
+        self.stage, self.head = stage, head
+
+    def job(self, spec: BakeSpec):
+        job = _job(spec, self.stage, self.head)
+        self.stage = None
+        return job
+
+
 def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float,
-          stage, head) -> dict:
+          composed: _Composed) -> dict:
     import lw_usd
     from lw_usd.usd.shot_io import read_chunk_key, write_shot
 
@@ -522,7 +538,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     reused = 0
     inline = len(chunks) == 1
     if inline:
-        _job(spec, stage, head)           # this process evaluates: reuse the composed stage
+        composed.job(spec)                # this process evaluates: reuse the composed stage
         data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
     else:
@@ -537,7 +553,9 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         make_job = None
         if client is None and todo:       # this process or its pool evaluates: reuse the stage
             def make_job():
-                return key, _job(spec, stage, head)
+                return key, composed.job(spec)
+        else:
+            composed.stage = None         # the Dask workers read the inputs themselves
         run = _executor(args, len(todo), client, make_job)
         for path in run(bake_chunk, todo):
             name = Path(path).stem.split("_")
@@ -558,15 +576,15 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     # for a mesh of another density than the head asset's skin (its topology, st, neutral)
     topology = None
     if args.form == "cage":
-        topology = _job(spec, stage, head)[0].cage_topology()
-    elif args.samples is not None and args.samples != head.samples_per_patch:
-        topology = _job(spec, stage, head)[0].mesh_topology()
+        topology = composed.job(spec)[0].cage_topology()
+    elif args.samples is not None and args.samples != composed.head.samples_per_patch:
+        topology = composed.job(spec)[0].mesh_topology()
     write_shot(out, sublayers=[*args.anims, args.head],
                frames=np.arange(first, last + 1, dtype=np.float64), fps=fps,
                chunks=chunk_files, chunk_starts=[float(a) for a, _ in chunks] if chunk_files
                else None, inline=data, topology=topology,
                provenance={"bakeKey": key, "form": args.form},
-               xform_prims=[p.name for p in head.parts])
+               xform_prims=[p.name for p in composed.head.parts])
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),
