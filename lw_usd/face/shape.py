@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 __all__ = [
     "NU",
@@ -203,7 +202,22 @@ def _frame() -> tuple[np.ndarray, np.ndarray, np.ndarray, complex]:
 
 _MU_KNOTS_V = np.array([0.0, 0.06, 0.2, 0.4, 0.7, 1.0, 1.3, 1.6, 1.9, 2.15, 2.4, 2.7, V_RIM])
 _MU_KNOTS = np.array([_MU0, 0.018, 0.16, 0.45, 0.82, 1.12, 1.4, 1.66, 1.9, 2.2, 2.7, 3.4, 4.3])
-_MU_OF_V = PchipInterpolator(_MU_KNOTS_V, _MU_KNOTS)
+_INTERPOLANTS: dict = {}
+
+
+def _interpolant(name: str, knots: np.ndarray, values: np.ndarray):
+    """A monotone cubic interpolant, built on first use (importing scipy.interpolate costs
+    ~0.35 s that a process not building a head should not pay)."""
+    f = _INTERPOLANTS.get(name)
+    if f is None:
+        from scipy.interpolate import PchipInterpolator
+
+        f = _INTERPOLANTS[name] = PchipInterpolator(knots, values)
+    return f
+
+
+def _mu_of_v(v):
+    return _interpolant("mu", _MU_KNOTS_V, _MU_KNOTS)(v)
 
 
 def _directions(u: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -307,7 +321,7 @@ def _eyes(x: np.ndarray) -> np.ndarray:
 def _outer(u: np.ndarray, v: np.ndarray, neck: bool = True, detail: bool = True) -> np.ndarray:
     """Outer skin points (n, 3) for 0 <= v <= V_RIM (``detail``: open the eyelids)."""
     u, v = _magnify(u, v)
-    mu = _MU_OF_V(np.clip(v, 0.0, V_RIM))
+    mu = _mu_of_v(np.clip(v, 0.0, V_RIM))
     d = _directions(u, mu)
     o = np.broadcast_to(HEAD_CENTER, d.shape)
     exits = [_ray_ellipsoid(o, d, e)[1] for e in _BASE]
@@ -370,7 +384,10 @@ _V_CUT = 3.2
 _CORNER_R = 4.2
 _TUBE_V = np.array([_V_CUT, 3.45, 3.6, 3.72, 3.8, 4.0])
 _TUBE_S = np.array([0.0, 0.45, 0.62, 0.74, 0.8, 1.0])
-_TUBE_OF_V = PchipInterpolator(_TUBE_V, _TUBE_S)
+
+
+def _tube_of_v(v):
+    return _interpolant("tube", _TUBE_V, _TUBE_S)(v)
 
 
 def _axis(s: np.ndarray, z_lip: float) -> tuple[np.ndarray, np.ndarray]:
@@ -443,7 +460,7 @@ def _inner(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     a_rim = np.arctan2(rim[:, 0], -(rim[:, 2] - _THROAT_Z))
     d_alpha = np.angle(np.exp(1j * (a_rim - theta)))
     z_end = float(_outer(np.zeros(1), np.zeros(1), detail=False)[0, 2]) - _LIP_DEPTH
-    s = _TUBE_OF_V(np.clip(v, _V_CUT, NV))
+    s = _tube_of_v(np.clip(v, _V_CUT, NV))
     out = _tube(u, np.minimum(s, _S_LIP), theta, d_alpha, z_end)
     # inner lips: from the cavity ring at _S_LIP to the contact line, opening fast
     lips = s > _S_LIP
