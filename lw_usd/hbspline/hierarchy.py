@@ -10,6 +10,7 @@ level-k net (midpoint refinement, so a zero offset reproduces the coarser surfac
 from __future__ import annotations
 
 import math
+import os
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,7 +27,10 @@ try:  # scipy's kernel for csr @ dense that accumulates into a given output
 except ImportError:  # pragma: no cover - scipy without the private kernel
     _matvecs = None
 
-try:  # the compiled kernels (optional: built by `pip install` where a C compiler is)
+try:  # the compiled kernels (optional: built by `pip install` where a C compiler is;
+    # LW_KERNELS=off uses the numpy/scipy paths, which give the same bits)
+    if os.environ.get("LW_KERNELS", "").strip().lower() in ("0", "off", "no", "false"):
+        raise ImportError("LW_KERNELS=off")
     from lw_usd.hbspline import _kernels
 except ImportError:  # pragma: no cover
     _kernels = None

@@ -440,3 +440,25 @@ def test_pool_processes_stop_when_the_bake_is_killed(tmp_path):
     settled = len(list(chunks.glob("chunk_*.usdc")))
     time.sleep(2.0)
     assert len(list(chunks.glob("chunk_*.usdc"))) == settled < 600
+
+
+def test_compiled_kernels_and_numpy_bake_the_same_bytes(small_shot_inputs, tmp_path):
+    """A machine with the compiled kernels and one without write the same shot (a cluster may
+    mix them): `lw bake` with LW_KERNELS=off against the default, in fresh processes."""
+    import subprocess
+    import sys
+
+    from lw_usd.hbspline.hierarchy import _kernels
+
+    if _kernels is None:
+        pytest.skip("compiled kernels not built")
+    head, anim = small_shot_inputs
+    shots = {}
+    for mode in ("on", "off"):
+        out = tmp_path / mode / "shot.usd"
+        out.parent.mkdir()
+        env = dict(os.environ, LW_KERNELS="1" if mode == "on" else "off")
+        subprocess.run([sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
+                        str(out), "--chunk", "3", "--quiet"], check=True, env=env)
+        shots[mode] = _tree_bytes(out.parent)
+    assert len(shots["on"]) == 5 and shots["on"] == shots["off"]
