@@ -141,8 +141,11 @@ def main(argv=None) -> int:
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
         # each figure is the best of --repeat runs, interleaved (bake, floor, bake, floor, ...),
         # every run writing fresh files that are deleted after it (resume would reuse them)
-        t240s, cpu240, floors, t2400s, t2400ws = [], [], [], [], []
+        t240s, cpu240, floors, t2400s, t2400ws, fixed = [], [], [], [], [], []
         for r in range(args.repeat):
+            out = folder / f"s2_{r}.usd"                 # the per-bake cost: 2 frames
+            fixed.append(_bake(head, anim10, out, "--frames", "0:1"))
+            _remove(out)
             out = folder / f"s240_{r}.usd"
             t240s.append(_bake(head, anim10, out, "--frames", "0:239", cpu=cpu240))
             if r == 0:
@@ -166,6 +169,9 @@ def main(argv=None) -> int:
             # state, which on a shared VM swings more than either between runs), median
             "ratio_paired_median": round(float(np.median(np.divide(t240s, floors))), 3),
             "frames_240_s": round(t240, 3),
+            # what every bake costs whatever its length (compose and read the inputs, build
+            # the job, write the shot): a 2-frame bake, ms
+            "bake_fixed_ms": round(min(fixed) * 1e3, 1),
             "frames_2400_s": round(t2400, 3),
             "scaling_2400_over_240": round(t2400 / t240, 2),
             "workers2_speedup": round(t2400 / t2400w, 2),
