@@ -23,6 +23,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* On x86-64 Linux (gcc) the arithmetic is also built for AVX2 and the version picked at load
+ * time: the same IEEE operations on wider vectors (contraction stays off; AVX2 has no FMA),
+ * so the same bits. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(__clang__)
+#define LW_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define LW_CLONES
+#endif
+
 enum { OP_ADD2 = 0, OP_SUB2 = 1, OP_MUL1 = 2, OP_ADD = 3, OP_SUB = 4, OP_MULADD = 5,
        OP_SCALE = 6 };
 
@@ -83,6 +92,7 @@ static inline int wrap(long i, int n)
 /* Run program p along a padded axis of vectors: sample j = q * period + r of out (vectors
  * of len floats, stride len) from the padded source vectors src[(q * step + a) * len ...].
  * For period 1 and step 1 every instruction is one contiguous loop over all samples. */
+LW_CLONES
 static void run_program(const Program *p, const float *src, int len, float *out)
 {
     const int per = p->period, n_s = p->n_s;
@@ -114,7 +124,6 @@ static void run_program(const Program *p, const float *src, int len, float *out)
     }
 }
 
-
 typedef struct {
     const double *x;
     float *pts, *nrm, *ext, *work;
@@ -123,12 +132,8 @@ typedef struct {
     float k;
 } Block;
 
-/* The arithmetic of stencil_surface (arguments checked, no Python objects touched). On x86-64
- * Linux it is also built for AVX2 and picked at load time: the same IEEE operations on wider
- * vectors (contraction stays off), so the same bits. */
-#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(__clang__)
-__attribute__((target_clones("avx2", "default")))
-#endif
+/* The arithmetic of stencil_surface (arguments checked, no Python objects touched). */
+LW_CLONES
 static void surface_block(const Block *g)
 {
     const double *x = g->x;
@@ -331,9 +336,7 @@ done:
  * x (n_col, n_vecs), out (n_row, n_vecs): each output row starts at zero and accumulates its
  * entries in index order, product then sum, as scipy's csr_matvecs does into a zero-filled
  * output (the same bits), without the separate pass that zero-fills it. */
-#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(__clang__)
-__attribute__((target_clones("avx2", "default")))
-#endif
+LW_CLONES
 static void csr_rows(long n_row, long n_vecs, const int *indptr, const int *indices,
                      const double *data, const double *x, double *out)
 {

@@ -335,9 +335,9 @@ class Tessellation:
                 self._cache.pop(k, None)
             row = self.shape[1] * 3 * b
             work = self._cache[key] = np.empty(npv * 3 * b + (2 * npu + 6) * row, np.float32)
-        progs = self._cache.get("kprog")
+        progs = self._cache.get(("kprog",))
         if progs is None:
-            progs = self._cache["kprog"] = tuple(
+            progs = self._cache[("kprog",)] = tuple(
                 _kernel_program(st, d) for st in (sv, su) for d in (0, 1))
         k = float(np.float32(su.scale[0] * sv.scale[0]))
         _kernels.stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, *progs, k, out[0],
@@ -450,7 +450,7 @@ class Tessellation:
 
 
 _SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache
-_KERNEL_SUB = 12  # frames per call of the compiled kernel (its working set ~2 MB)
+_KERNEL_SUB = 12  # frames per call of the compiled kernel (~5 MB of smoothed rows here)
 
 
 @dataclass(frozen=True)
