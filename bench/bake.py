@@ -15,7 +15,7 @@ floor's arrays, no USD), the CPU time of this process for the 240-frame bake and
 load average at the start. Every other figure is the best of ``--repeat`` runs (default 2),
 interleaved, each on fresh files deleted after it. Last line: one JSON object.
 
-    python bench/bake.py [--json-out bench/results/bake.json] [--memory] [--repeat N]
+    python bench/bake.py [--json-out bench/results/bake.json] [--memory] [--repeat N] [--dir D]
 """
 
 from __future__ import annotations
@@ -119,8 +119,10 @@ def _peak_rss_mb(cmd: list[str]) -> float:
     """Peak resident memory of a child process, MB (Linux ru_maxrss is KB)."""
     code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
             "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    # both sizes build their evaluator (no cache folder: one would build, the other load)
+    env = dict(os.environ, LW_CACHE_DIR="off")
     out = subprocess.run([sys.executable, "-c", code, *cmd], check=True, capture_output=True,
-                         text=True).stdout.split()[-1]
+                         text=True, env=env).stdout.split()[-1]
     return int(out) / 1024.0
 
 
@@ -129,10 +131,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json-out", default=None)
     ap.add_argument("--memory", action="store_true", help="also measure 1k vs 10k frames RSS")
     ap.add_argument("--memory-samples", type=int, default=8)
-    ap.add_argument("--keep", help="keep the inputs in this folder")
+    ap.add_argument("--dir", help="make the inputs and outputs in a temporary folder inside "
+                    "this one (default: the system's; /dev/shm leaves the disk's page cache "
+                    "out of the figures)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per figure (best is kept)")
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory(dir=args.keep) as tmp:
+    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)
         head, anim10 = _inputs(folder, 10.0)        # 241 frames
         _, anim100 = _inputs(folder, 100.0)         # 2401 frames
@@ -182,6 +186,7 @@ def main(argv=None) -> int:
             "floor_cpu_ms_per_frame": round(min(_FLOOR_CPU) / 240 * 1e3, 3),
             "ratio_cpu": round(min(cpu240) / min(_FLOOR_CPU), 3),
             "repeat": args.repeat,
+            "folder": tempfile.gettempdir() if args.dir is None else args.dir,
             "loadavg_1min_at_start": None if load is None else round(load, 2),
         }
         if args.memory:
