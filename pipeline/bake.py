@@ -215,6 +215,10 @@ def _cache_evaluator(key, ev) -> None:
         files = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
         for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
             old.unlink(missing_ok=True)
+        now = time.time()
+        for left in path.parent.glob(".*.tmp"):        # of writers killed mid-write
+            if now - left.stat().st_mtime > 3600:
+                left.unlink(missing_ok=True)
     except OSError:
         pass
 

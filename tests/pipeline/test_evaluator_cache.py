@@ -103,6 +103,14 @@ def test_the_cache_keeps_the_most_recently_used(small_shot_inputs, tmp_path, mon
         _bake(head, anim, tmp_path / f"s{s}.usd", "--samples", s)
     names = _files(folder)
     assert len(names) == 2 and kept not in names
+    # the temporary file of a writer killed an hour ago goes, a fresh one (being written) stays
+    old, fresh = folder / "evaluators" / ".a.x.tmp", folder / "evaluators" / ".b.y.tmp"
+    old.write_bytes(b"x")
+    fresh.write_bytes(b"x")
+    os.utime(old, (1, 1))
+    _fresh()
+    _bake(head, anim, tmp_path / "s6.usd", "--samples", "6")
+    assert not old.exists() and fresh.exists()
 
 
 @pytest.mark.parametrize("change", ["code", "head"])
