@@ -179,6 +179,8 @@ def main(argv=None) -> int:
             "frames_2400_s": round(t2400, 3),
             "scaling_2400_over_240": round(t2400 / t240, 2),
             "workers2_speedup": round(t2400 / t2400w, 2),
+            # the first pair alone: its 2-worker bake also started the fork server
+            "workers2_speedup_first_pair": round(t2400s[0] / t2400ws[0], 2),
             "shot_240_mb": round(size / 2**20, 1),
             # CPU seconds of this process, all its threads (the machine is shared: CPU time is
             # less disturbed by other work than wall time)

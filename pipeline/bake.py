@@ -16,6 +16,7 @@ import argparse
 import hashlib
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -347,7 +348,11 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
             inbox = ctx.Queue() if make_job is not None else None
             with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
                                      initializer=_pool_init, initargs=(inbox, *shared)) as pool:
-                futures = [pool.submit(_pool_loop, fn, jobs) for _ in range(n_pool)]
+                # the pool processes are started by a thread, so this process never waits
+                # for them (a fork server still importing what they bake with) to bake
+                futures: list = []
+                starter = _Starter(lambda: futures.extend(
+                    pool.submit(_pool_loop, fn, jobs) for _ in range(n_pool)))
                 got = 0
                 try:
                     if inbox is not None:
@@ -363,14 +368,17 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                         for path in _drain(shared[2], futures, block=False):
                             got += 1
                             yield path
+                    starter.join()
                     while got < len(jobs):         # the pool's last chunks
                         for path in _drain(shared[2], futures, block=True):
                             got += 1
                             yield path
                 except BaseException:
                     shared[1].value = 1            # the pool claims no more chunks
+                    starter.join()                 # (no submit after the pool shuts down)
                     raise
-            if inbox is not None:
+            if inbox is not None:          # the pool is gone: a job no process read (one
+                inbox.cancel_join_thread()  # that did not start) must not hold up exit
                 inbox.close()
         return run
 
@@ -380,6 +388,31 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
         for j in jobs:
             yield fn(*j)
     return run
+
+
+class _Starter(threading.Thread):
+    """Run ``start()`` (starting the pool processes) in a thread, so the baking thread never
+    waits for it; :meth:`join` reports what it raised."""
+
+    def __init__(self, start):
+        super().__init__(name="lw-pool-start", daemon=True)
+        self._start_pool, self.error = start, None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self._start_pool()
+        except BaseException as exc:  # noqa: BLE001 - reported by the baking thread
+            self.error = exc
+
+    def join(self, timeout=None) -> None:
+        """Wait for it; if the pool (or part of it) could not start, say so once: this
+        process has baked, or goes on baking, the chunks no pool process claims."""
+        super().join(timeout)
+        if self.error is not None:
+            sys.stderr.write(f"lw bake: warning: could not start the pool processes "
+                             f"({self.error}); this process bakes their chunks\n")
+            self.error = None
 
 
 _POOL: dict = {}
@@ -394,6 +427,27 @@ def _pool_init(inbox, *shared) -> None:
     job = inbox.get() if inbox is not None else None
     if job is not None:
         _install_job(*job)
+
+
+# what the fork server imports for the pool processes: numpy, scipy.sparse, the evaluator,
+# this module (~0.3 s). Not pxr: registering our schema plugin starts pxr's (TBB) worker
+# threads, which do not survive a fork (numpy's OpenBLAS threads do: OpenBLAS stops them
+# around fork); a pool process imports pxr itself (~0.2 s)
+_PRELOAD = ("lw_usd.face.evaluate", "pipeline.bake")
+
+
+def _start_forkserver() -> None:
+    """Start the process that pool processes are forked from, now, importing :data:`_PRELOAD`
+    while this process composes and reads the inputs (the pool processes themselves are
+    started by a thread, see :func:`_executor`), so a pool process starts with most of its
+    imports done, and later pools of this process (a session baking several shots) find the
+    server ready. Not on macOS (spawn)."""
+    if sys.platform == "darwin":
+        return
+    from multiprocessing import forkserver, get_context
+
+    get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
+    forkserver.ensure_running()
 
 
 def _preload() -> None:
@@ -479,6 +533,8 @@ def run_bake(args) -> dict:
 
     t0 = time.perf_counter()
     keep_freed_memory()
+    if args.workers > 1 and not args.scheduler:
+        _start_forkserver()
     for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
         if v < 1:
             raise UsageError(f"{opt}: expected an integer >= 1, got {v}")

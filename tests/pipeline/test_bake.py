@@ -462,3 +462,24 @@ def test_compiled_kernels_and_numpy_bake_the_same_bytes(small_shot_inputs, tmp_p
                         str(out), "--chunk", "3", "--quiet"], check=True, env=env)
         shots[mode] = _tree_bytes(out.parent)
     assert len(shots["on"]) == 5 and shots["on"] == shots["off"]
+
+
+def test_a_pool_that_cannot_start_leaves_the_chunks_to_this_process(small_shot_inputs, tmp_path,
+                                                                    monkeypatch, capsys):
+    """The pool processes are started by a thread; when they cannot be (process limits), the
+    bake's own process bakes every chunk, says so once, and the shot is the same."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    head, anim = small_shot_inputs
+    for name in ("one", "two"):
+        (tmp_path / name).mkdir()
+    _bake(head, anim, tmp_path / "one" / "shot.usd", "--chunk", "3")
+
+    def refuse(self, *a, **k):
+        raise OSError("Resource temporarily unavailable")
+
+    monkeypatch.setattr(ProcessPoolExecutor, "submit", refuse)
+    _bake(head, anim, tmp_path / "two" / "shot.usd", "--chunk", "3", "--workers", "2")
+    err = capsys.readouterr().err
+    assert err.count("could not start the pool processes (Resource temporarily unavailable)") == 1
+    assert _tree_bytes(tmp_path / "one") == _tree_bytes(tmp_path / "two")
