@@ -533,8 +533,6 @@ def run_bake(args) -> dict:
 
     t0 = time.perf_counter()
     keep_freed_memory()
-    if args.workers > 1 and not args.scheduler:
-        _start_forkserver()
     for opt, v in (("--chunk", args.chunk), ("--workers", args.workers)):
         if v < 1:
             raise UsageError(f"{opt}: expected an integer >= 1, got {v}")
@@ -546,6 +544,8 @@ def run_bake(args) -> dict:
 
     rng = animation_range(args.anims)
     first, last = _frame_range(args, rng)
+    if args.workers > 1 and not args.scheduler and len(plan_chunks(first, last, args.chunk)) > 1:
+        _start_forkserver()           # while this process reads the head and the animation
     if rng and (first < rng[0] or last > rng[1]):      # handles: USD holds the end poses
         sys.stderr.write(f"lw bake: warning: frames {first}..{last} reach past the animation's "
                          f"{rng[0]:g}..{rng[1]:g}; frames outside it hold its first or last "
