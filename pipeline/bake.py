@@ -451,8 +451,9 @@ def _start_forkserver() -> None:
 
 
 def _preload() -> None:
-    """Import what a pool process needs to bake (numpy, scipy.sparse, the evaluator, pxr and
-    the chunk writer: ~0.4 s) before it waits for the parent's job."""
+    """Import what a pool process needs to bake and the fork server did not preload (pxr and
+    the chunk writer, ~0.2 s; everything, ~0.4 s, where processes are spawned) before it waits
+    for the parent's job."""
     import lw_usd.face.evaluate  # noqa: F401
     import lw_usd.usd.shot_io  # noqa: F401
 
@@ -614,8 +615,8 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         if client is None and todo:       # this process or its pool evaluates: reuse the stage
             def make_job():
                 return key, composed.job(spec)
-        else:
-            composed.stage = None         # the Dask workers read the inputs themselves
+        else:                             # nothing to evaluate here (Dask workers read the
+            composed.stage = None         # inputs themselves; or every chunk is reused)
         run = _executor(args, len(todo), client, make_job)
         for path in run(bake_chunk, todo):
             name = Path(path).stem.split("_")
