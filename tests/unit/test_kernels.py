@@ -28,6 +28,21 @@ def test_kernels_are_built_where_a_compiler_is():
     assert tessmod._kernels is kernels
 
 
+def test_kernels_are_not_older_than_their_source():
+    """In a working tree (editable install) the extension is built in place beside its source:
+    a kernel older than `_kernels.c` is a stale build (run `pip install -e .` again)."""
+    from pathlib import Path
+
+    if kernels is None:
+        pytest.skip("compiled kernels not built")
+    built = Path(kernels.__file__)
+    source = built.with_name("_kernels.c")
+    if not source.exists():
+        pytest.skip("an installed package: its source is not beside it")
+    assert built.stat().st_mtime >= source.stat().st_mtime, (
+        f"{built.name} is older than {source.name}: rebuild it with `pip install -e .`")
+
+
 def _torus(seed=3, nu=7, nv=5, levels=4):
     base = torus_base(nu, nv) + np.random.default_rng(seed).normal(scale=0.3, size=(nu, nv, 3))
     hs = make_hierarchy(base, levels=levels, periodic=(True, True))
