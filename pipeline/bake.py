@@ -446,8 +446,11 @@ def _start_forkserver() -> None:
         return
     from multiprocessing import forkserver, get_context
 
-    get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
-    forkserver.ensure_running()
+    try:
+        get_context("forkserver").set_forkserver_preload(list(_PRELOAD))
+        forkserver.ensure_running()
+    except Exception:  # noqa: BLE001 - the pool tries again and, failing, says so (_Starter)
+        pass
 
 
 def _preload() -> None:
