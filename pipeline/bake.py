@@ -339,7 +339,7 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
             # pool processes each claim the next chunk from a shared counter when they are
             # free, so none idles while chunks are left and they finish within a chunk of
             # each other; the pool reports its chunks through a queue as they are written
-            ctx = get_context("spawn" if sys.platform == "darwin" else "forkserver")
+            ctx = get_context(_start_method())
             jobs = list(jobs)
             n_pool = min(args.workers - 1, len(jobs) - 1)
             # next chunk, stop flag, reports, and this process (a pool process stops claiming
@@ -436,13 +436,24 @@ def _pool_init(inbox, *shared) -> None:
 _PRELOAD = ("lw_usd.face.evaluate", "pipeline.bake")
 
 
+def _start_method() -> str:
+    """How pool processes start: from a fork server (Linux and other POSIX systems: no
+    threads of this process are forked), else spawned (macOS, where forking a process that
+    loaded system frameworks is unsafe, and Windows, which has no fork)."""
+    import multiprocessing
+
+    if sys.platform != "darwin" and "forkserver" in multiprocessing.get_all_start_methods():
+        return "forkserver"
+    return "spawn"
+
+
 def _start_forkserver() -> None:
     """Start the process that pool processes are forked from, now, importing :data:`_PRELOAD`
     while this process composes and reads the inputs (the pool processes themselves are
     started by a thread, see :func:`_executor`), so a pool process starts with most of its
     imports done, and later pools of this process (a session baking several shots) find the
-    server ready. Not on macOS (spawn)."""
-    if sys.platform == "darwin":
+    server ready. Only where pool processes come from a fork server (see :func:`_start_method`)."""
+    if _start_method() != "forkserver":
         return
     from multiprocessing import forkserver, get_context
 
