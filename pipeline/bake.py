@@ -473,11 +473,10 @@ def _preload() -> None:
 
 
 def _owner_alive(owner: int) -> bool:
-    try:
-        os.kill(owner, 0)
-    except (ProcessLookupError, PermissionError):   # gone (or its pid reused by another user)
-        return False
-    return True
+    """Whether the bake's own process runs (a pid another user's process has now: it is gone)."""
+    from lw_usd.procs import pid_alive
+
+    return pid_alive(owner) is True
 
 
 def _watch_owner(owner: int, every: float = 1.0) -> None:

@@ -25,6 +25,7 @@ from lw_usd.errors import (
     UsdError,
     ValueOutOfRange,
 )
+from lw_usd.procs import pid_alive
 from lw_usd.usd.schema import GENERATOR_KEY, SCHEMA_VERSION, TOOL_VERSION_KEY, VERSION_KEY
 
 __all__ = [
@@ -236,18 +237,13 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
 
 def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:
     """Temporary files :func:`save_layer` left in ``folder`` for targets matching ``pattern``
-    whose writer process is gone (killed mid-write); a live writer's files are not listed."""
+    whose writer process is gone (killed mid-write); a live writer's files are not listed, nor
+    those of a pid another user's process has now."""
     out = []
     for p in Path(os.fspath(folder)).glob(f".{pattern}.*.tmp.*"):
         pid_part = p.name.split(".")[-3].split("-")[0]
-        if not pid_part.isdigit():
-            continue
-        try:
-            os.kill(int(pid_part), 0)
-        except ProcessLookupError:
+        if pid_part.isdigit() and pid_alive(int(pid_part)) is False:
             out.append(p)
-        except PermissionError:
-            pass
     return sorted(out)
 
 
