@@ -83,9 +83,9 @@ static int parse_program(PyObject *obj, Program *p, const char *what)
     return 1;
 }
 
-static inline int wrap(long i, int n)
+static inline int wrap(Py_ssize_t i, int n)
 {
-    long m = i % n;
+    Py_ssize_t m = i % n;
     return (int)(m < 0 ? m + n : m);
 }
 
@@ -98,26 +98,26 @@ static void run_program(const Program *p, const float *src, int len, float *out)
     const int per = p->period, n_s = p->n_s;
     for (int r = 0; r < per; r++) {
         const int count = (n_s - r + per - 1) / per;
-        const long stride_o = (long)per * len, stride_s = (long)p->step * len;
-        const long n = (per == 1 && p->step == 1) ? (long)count * len : len;
+        const Py_ssize_t stride_o = (Py_ssize_t)per * len, stride_s = (Py_ssize_t)p->step * len;
+        const Py_ssize_t n = (per == 1 && p->step == 1) ? (Py_ssize_t)count * len : len;
         const int reps = (per == 1 && p->step == 1) ? 1 : count;
         for (int ins = p->starts[r]; ins < p->starts[r + 1]; ins++) {
             const int op = p->code[3 * ins];
             const float c = p->coef[ins];
             for (int q = 0; q < reps; q++) {
-                float *o = out + (long)r * len + q * stride_o;
-                const float *sa = src + (long)p->code[3 * ins + 1] * len + q * stride_s;
-                const float *sb = src + (long)p->code[3 * ins + 2] * len + q * stride_s;
+                float *o = out + (Py_ssize_t)r * len + q * stride_o;
+                const float *sa = src + (Py_ssize_t)p->code[3 * ins + 1] * len + q * stride_s;
+                const float *sb = src + (Py_ssize_t)p->code[3 * ins + 2] * len + q * stride_s;
                 switch (op) {
-                case OP_ADD2: for (long e = 0; e < n; e++) o[e] = sa[e] + sb[e]; break;
-                case OP_SUB2: for (long e = 0; e < n; e++) o[e] = sa[e] - sb[e]; break;
-                case OP_MUL1: for (long e = 0; e < n; e++) o[e] = sa[e] * c; break;
-                case OP_ADD: for (long e = 0; e < n; e++) o[e] = o[e] + sa[e]; break;
-                case OP_SUB: for (long e = 0; e < n; e++) o[e] = o[e] - sa[e]; break;
+                case OP_ADD2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] + sb[e]; break;
+                case OP_SUB2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] - sb[e]; break;
+                case OP_MUL1: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] * c; break;
+                case OP_ADD: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] + sa[e]; break;
+                case OP_SUB: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] - sa[e]; break;
                 case OP_MULADD:
-                    for (long e = 0; e < n; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
+                    for (Py_ssize_t e = 0; e < n; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
                     break;
-                default: for (long e = 0; e < n; e++) o[e] = o[e] * c; break;
+                default: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] * c; break;
                 }
             }
         }
@@ -143,35 +143,35 @@ static void surface_block(const Block *g)
     const float k = g->k;
     const int normals = nrm != NULL, extents = ext != NULL;
     const int nvs = v0->n_s, nus = u0->n_s;
-    const long npts = (long)nus * nvs;
+    const Py_ssize_t npts = (Py_ssize_t)nus * nvs;
     const int b = g->f1 - f0, len = 3 * b;
-    const long row_len = (long)nvs * len;
+    const Py_ssize_t row_len = (Py_ssize_t)nvs * len;
     float *XP = g->work;                        /* one padded net row, float32 */
-    float *A = XP + (long)npv * len, *D = A + (long)npu * row_len;
-    float *P = D + (long)npu * row_len, *SU = P + row_len, *SV = SU + row_len;
+    float *A = XP + (Py_ssize_t)npv * len, *D = A + (Py_ssize_t)npu * row_len;
+    float *P = D + (Py_ssize_t)npu * row_len, *SU = P + row_len, *SV = SU + row_len;
     float *N = SV + row_len, *LO = N + row_len, *HI = LO + row_len;
-    const long cv_stride = (long)nf * 3;
+    const Py_ssize_t cv_stride = (Py_ssize_t)nf * 3;
     const int pu0 = u0->pad0, pv0 = v0->pad0;
     int any_nan = 0;
 
     /* v pass: every net row once (padded rows are copies of the rows they wrap), the block's
      * frames side by side */
     for (int row = 0; row < nu; row++) {
-        const double *xrow = x + (long)row * nv * cv_stride + (long)f0 * 3;
+        const double *xrow = x + (Py_ssize_t)row * nv * cv_stride + (Py_ssize_t)f0 * 3;
         for (int col = 0; col < npv; col++) {
-            const double *src = xrow + (long)wrap(col - pv0, nv) * cv_stride;
-            float *dst = XP + (long)col * len;
+            const double *src = xrow + (Py_ssize_t)wrap(col - pv0, nv) * cv_stride;
+            float *dst = XP + (Py_ssize_t)col * len;
             for (int e = 0; e < len; e++) dst[e] = (float)src[e];
         }
-        run_program(v0, XP, len, A + (long)(row + pu0) * row_len);
-        if (normals) run_program(v1, XP, len, D + (long)(row + pu0) * row_len);
+        run_program(v0, XP, len, A + (Py_ssize_t)(row + pu0) * row_len);
+        if (normals) run_program(v1, XP, len, D + (Py_ssize_t)(row + pu0) * row_len);
     }
     for (int pr = 0; pr < npu; pr++) {          /* the padded rows */
         const int src = wrap(pr - pu0, nu) + pu0;
         if (pr == src) continue;
-        memcpy(A + (long)pr * row_len, A + (long)src * row_len, sizeof(float) * row_len);
+        memcpy(A + (Py_ssize_t)pr * row_len, A + (Py_ssize_t)src * row_len, sizeof(float) * row_len);
         if (normals)
-            memcpy(D + (long)pr * row_len, D + (long)src * row_len, sizeof(float) * row_len);
+            memcpy(D + (Py_ssize_t)pr * row_len, D + (Py_ssize_t)src * row_len, sizeof(float) * row_len);
     }
     /* u pass, one output row at a time, every frame at once: P[(j * b + fb) * 3 + c] */
     Program u0_row = *u0, u1_row = *u1;
@@ -185,25 +185,25 @@ static void surface_block(const Block *g)
         pu.period = 1;
         pd.starts = u1->starts + ru;
         pd.period = 1;
-        run_program(&pu, A + (long)q * u0->step * row_len, (int)row_len, P);
+        run_program(&pu, A + (Py_ssize_t)q * u0->step * row_len, (int)row_len, P);
         if (extents) {
             if (i == 0)
-                for (long m = 0; m < row_len; m++) { LO[m] = P[m]; HI[m] = P[m]; }
+                for (Py_ssize_t m = 0; m < row_len; m++) { LO[m] = P[m]; HI[m] = P[m]; }
             else
-                for (long m = 0; m < row_len; m++) {
+                for (Py_ssize_t m = 0; m < row_len; m++) {
                     const float v = P[m];
                     LO[m] = v < LO[m] ? v : LO[m];
                     HI[m] = v > HI[m] ? v : HI[m];
                 }
             int nan = 0;
-            for (long m = 0; m < row_len; m++) nan |= P[m] != P[m];
+            for (Py_ssize_t m = 0; m < row_len; m++) nan |= P[m] != P[m];
             any_nan |= nan;
         }
         if (normals) {
-            run_program(&pd, A + (long)qu * u1->step * row_len, (int)row_len, SU);
-            run_program(&pu, D + (long)q * u0->step * row_len, (int)row_len, SV);
-            const long m3 = row_len / 3;
-            for (long m = 0; m < m3; m++) {      /* _normal_scale, operation by operation */
+            run_program(&pd, A + (Py_ssize_t)qu * u1->step * row_len, (int)row_len, SU);
+            run_program(&pu, D + (Py_ssize_t)q * u0->step * row_len, (int)row_len, SV);
+            const Py_ssize_t m3 = row_len / 3;
+            for (Py_ssize_t m = 0; m < m3; m++) {      /* _normal_scale, operation by operation */
                 const float *a = SU + 3 * m, *d = SV + 3 * m;
                 float t, s, n0, n1, n2;
                 n0 = a[1] * d[2]; t = a[2] * d[1]; n0 = n0 - t;
@@ -221,15 +221,15 @@ static void surface_block(const Block *g)
             }
         }
         for (int fb = 0; fb < b; fb++) {
-            const long f = f0 + fb;
-            float *po = pts + (f * npts + (long)i * nvs) * 3;
+            const Py_ssize_t f = f0 + fb;
+            float *po = pts + (f * npts + (Py_ssize_t)i * nvs) * 3;
             for (int j = 0; j < nvs; j++)
                 for (int c = 0; c < 3; c++)
-                    po[j * 3 + c] = P[((long)j * b + fb) * 3 + c] * k;
+                    po[j * 3 + c] = P[((Py_ssize_t)j * b + fb) * 3 + c] * k;
             if (normals) {
-                float *no = nrm + (f * npts + (long)i * nvs) * 3;
+                float *no = nrm + (f * npts + (Py_ssize_t)i * nvs) * 3;
                 for (int j = 0; j < nvs; j++)
-                    for (int c = 0; c < 3; c++) no[j * 3 + c] = N[((long)j * b + fb) * 3 + c];
+                    for (int c = 0; c < 3; c++) no[j * 3 + c] = N[((Py_ssize_t)j * b + fb) * 3 + c];
             }
         }
     }
@@ -238,14 +238,14 @@ static void surface_block(const Block *g)
             for (int c = 0; c < 3; c++) {
                 float mn = LO[fb * 3 + c], mx = HI[fb * 3 + c];
                 for (int j = 1; j < nvs; j++) {
-                    const float lo = LO[((long)j * b + fb) * 3 + c];
-                    const float hi = HI[((long)j * b + fb) * 3 + c];
+                    const float lo = LO[((Py_ssize_t)j * b + fb) * 3 + c];
+                    const float hi = HI[((Py_ssize_t)j * b + fb) * 3 + c];
                     mn = lo < mn ? lo : mn;
                     mx = hi > mx ? hi : mx;
                 }
                 if (any_nan) {   /* numpy's min and max propagate a NaN: so do these */
                     const float *po = pts + (f0 + fb) * npts * 3 + c;
-                    for (long m = 0; m < npts; m++)
+                    for (Py_ssize_t m = 0; m < npts; m++)
                         if (po[3 * m] != po[3 * m]) { mn = mx = po[3 * m]; break; }
                 }
                 ext[(f0 + fb) * 6 + c] = mn * k;
@@ -280,7 +280,7 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
         goto done;
     const Program *v0 = &prog[0], *v1 = &prog[1], *u0 = &prog[2], *u1 = &prog[3];
     const int nvs = v0->n_s, nus = u0->n_s;
-    const long npts = (long)nus * nvs;
+    const Py_ssize_t npts = (Py_ssize_t)nus * nvs;
     if (nu < 1 || nv < 1 || nf < 1 || f0 < 0 || f1 > nf || f0 >= f1 || npu < nu || npv < nv
         || v1->n_s != nvs || u1->n_s != nus || v0->pad0 != v1->pad0 || u0->pad0 != u1->pad0
         || bx.len != (Py_ssize_t)sizeof(double) * nu * nv * nf * 3
@@ -294,7 +294,7 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
         const Program *p = &prog[i];
         const int n_pad = i < 2 ? npv : npu;
         for (int r = 0; r < p->period; r++) {
-            const long last = (long)((p->n_s - 1 - r) / p->period) * p->step;
+            const Py_ssize_t last = (Py_ssize_t)((p->n_s - 1 - r) / p->period) * p->step;
             for (int m = p->starts[r]; m < p->starts[r + 1]; m++) {
                 const int op = p->code[3 * m], a = p->code[3 * m + 1], b = p->code[3 * m + 2];
                 const int uses_b = op == OP_ADD2 || op == OP_SUB2;
@@ -308,8 +308,8 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
         }
     }
     const int b = f1 - f0, len = 3 * b;
-    const long row_len = (long)nvs * len;       /* a smoothed row: the block's frames */
-    const long need = (long)npv * len + 2L * npu * row_len + 6L * row_len;
+    const Py_ssize_t row_len = (Py_ssize_t)nvs * len;       /* a smoothed row: the block's frames */
+    const Py_ssize_t need = (Py_ssize_t)npv * len + 2L * npu * row_len + 6L * row_len;
     if (bw.len < (Py_ssize_t)sizeof(float) * need) {
         PyErr_SetString(PyExc_ValueError, "stencil_surface: workspace too small");
         goto done;
@@ -337,16 +337,16 @@ done:
  * entries in index order, product then sum, as scipy's csr_matvecs does into a zero-filled
  * output (the same bits), without the separate pass that zero-fills it. */
 LW_CLONES
-static void csr_rows(long n_row, long n_vecs, const int *indptr, const int *indices,
+static void csr_rows(Py_ssize_t n_row, Py_ssize_t n_vecs, const int *indptr, const int *indices,
                      const double *data, const double *x, double *out)
 {
-    for (long i = 0; i < n_row; i++) {
+    for (Py_ssize_t i = 0; i < n_row; i++) {
         double *y = out + i * n_vecs;
-        for (long e = 0; e < n_vecs; e++) y[e] = 0.0;
+        for (Py_ssize_t e = 0; e < n_vecs; e++) y[e] = 0.0;
         for (int jj = indptr[i]; jj < indptr[i + 1]; jj++) {
             const double a = data[jj];
-            const double *xr = x + (long)indices[jj] * n_vecs;
-            for (long e = 0; e < n_vecs; e++) { const double t = a * xr[e]; y[e] = y[e] + t; }
+            const double *xr = x + (Py_ssize_t)indices[jj] * n_vecs;
+            for (Py_ssize_t e = 0; e < n_vecs; e++) { const double t = a * xr[e]; y[e] = y[e] + t; }
         }
     }
 }
@@ -355,21 +355,21 @@ static PyObject *csr_matmul(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_buffer bi = {0}, bj = {0}, bd = {0}, bx = {0}, bo = {0};
-    long n_row, n_col, n_vecs;
+    Py_ssize_t n_row, n_col, n_vecs;
     PyObject *result = NULL;
-    if (!PyArg_ParseTuple(args, "llly*y*y*y*w*", &n_row, &n_col, &n_vecs, &bi, &bj, &bd, &bx,
+    if (!PyArg_ParseTuple(args, "nnny*y*y*y*w*", &n_row, &n_col, &n_vecs, &bi, &bj, &bd, &bx,
                           &bo))
         return NULL;
     const int *indptr = (const int *)bi.buf, *indices = (const int *)bj.buf;
-    const long nnz = (long)(bj.len / (Py_ssize_t)sizeof(int));
+    const Py_ssize_t nnz = (Py_ssize_t)(bj.len / (Py_ssize_t)sizeof(int));
     int ok = n_row >= 0 && n_col >= 0 && n_vecs >= 0
              && bi.len == (Py_ssize_t)sizeof(int) * (n_row + 1)
              && bd.len == (Py_ssize_t)sizeof(double) * nnz
              && bx.len == (Py_ssize_t)sizeof(double) * n_col * n_vecs
              && bo.len == (Py_ssize_t)sizeof(double) * n_row * n_vecs
              && indptr[0] == 0 && indptr[n_row] == nnz;
-    for (long i = 0; ok && i < n_row; i++) ok = indptr[i] <= indptr[i + 1];
-    for (long jj = 0; ok && jj < nnz; jj++) ok = indices[jj] >= 0 && indices[jj] < n_col;
+    for (Py_ssize_t i = 0; ok && i < n_row; i++) ok = indptr[i] <= indptr[i + 1];
+    for (Py_ssize_t jj = 0; ok && jj < nnz; jj++) ok = indices[jj] >= 0 && indices[jj] < n_col;
     if (!ok) {
         PyErr_SetString(PyExc_ValueError, "csr_matmul: inconsistent shapes");
         goto done;
