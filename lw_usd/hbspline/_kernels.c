@@ -283,6 +283,7 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
     const Py_ssize_t npts = (Py_ssize_t)nus * nvs;
     if (nu < 1 || nv < 1 || nf < 1 || f0 < 0 || f1 > nf || f0 >= f1 || npu < nu || npv < nv
         || v1->n_s != nvs || u1->n_s != nus || v0->pad0 != v1->pad0 || u0->pad0 != u1->pad0
+        || u0->pad0 < 0 || v0->pad0 < 0 || nu + u0->pad0 > npu || nv + v0->pad0 > npv
         || bx.len != (Py_ssize_t)sizeof(double) * nu * nv * nf * 3
         || bp.len != (Py_ssize_t)sizeof(float) * nf * npts * 3
         || (normals && bn.len != bp.len)

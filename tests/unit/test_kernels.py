@@ -141,6 +141,9 @@ def test_stencil_kernel_refuses_what_it_cannot_do():
         kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:10])
     with pytest.raises(ValueError, match="inconsistent shapes"):
         kernels.stencil_surface(*args, *progs, 1.0, pts[:, :-1], None, None, work)
+    with pytest.raises(ValueError, match="inconsistent shapes"):         # no room for pads
+        kernels.stencil_surface(x, nu, nv, nu, npv, 1, 0, 1, *progs, 1.0, pts, None, None,
+                                work)
     with pytest.raises((ValueError, BufferError, TypeError)):
         kernels.stencil_surface(x[:, ::2], *args[1:], *progs, 1.0, pts, None, None, work)
 
