@@ -71,6 +71,9 @@ def _parser():
                    "(needs the 'dask' extra)")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.epilog = ("environment: LW_CACHE_DIR=DIR keeps each head's precomputed evaluator in DIR "
+                "(default ~/.cache/langwidere; 'off': none); LW_KERNELS=off bakes with the numpy "
+                "path instead of the compiled kernels (the same bytes)")
     return p
 
 

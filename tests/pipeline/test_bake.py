@@ -483,3 +483,9 @@ def test_a_pool_that_cannot_start_leaves_the_chunks_to_this_process(small_shot_i
     err = capsys.readouterr().err
     assert err.count("could not start the pool processes (Resource temporarily unavailable)") == 1
     assert _tree_bytes(tmp_path / "one") == _tree_bytes(tmp_path / "two")
+
+
+def test_bake_help_names_its_environment(capsys):
+    assert main(["bake", "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "LW_CACHE_DIR=DIR" in out and "~/.cache/langwidere" in out and "LW_KERNELS=off" in out
