@@ -485,7 +485,8 @@ def test_a_pool_that_cannot_start_leaves_the_chunks_to_this_process(small_shot_i
     assert _tree_bytes(tmp_path / "one") == _tree_bytes(tmp_path / "two")
 
 
-def test_bake_help_names_its_environment(capsys):
-    assert main(["bake", "--help"]) == 0
-    out = " ".join(capsys.readouterr().out.split())
+def test_bake_help_names_its_environment():
+    from pipeline import bake
+
+    out = " ".join(bake._parser().format_help().split())
     assert "LW_CACHE_DIR=DIR" in out and "~/.cache/langwidere" in out and "LW_KERNELS=off" in out
