@@ -490,3 +490,23 @@ def test_bake_help_names_its_environment():
 
     out = " ".join(bake._parser().format_help().split())
     assert "LW_CACHE_DIR=DIR" in out and "~/.cache/langwidere" in out and "LW_KERNELS=off" in out
+
+
+def test_the_fork_servers_preload_starts_no_pxr_threads():
+    """The fork server imports bake._PRELOAD, then forks the pool processes: none of it may
+    register our schema plugin (which starts pxr's worker threads, lost in a fork); numpy's
+    BLAS thread is the only other thread."""
+    import subprocess
+    import sys
+
+    from pipeline import bake
+
+    if not os.path.isdir("/proc/self/task"):
+        pytest.skip("needs /proc")
+    code = ("import os, sys, importlib\n"
+            f"for m in {bake._PRELOAD!r}: importlib.import_module(m)\n"
+            "print(len(os.listdir('/proc/self/task')), 'lw_usd.usd' in sys.modules)")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True, env=env).stdout.split()
+    assert int(out[0]) <= 2 and out[1] == "False"
