@@ -169,4 +169,9 @@ def cache_dir() -> Path | None:
     base = os.environ.get("XDG_CACHE_HOME")
     if not base and sys.platform == "win32":
         base = os.environ.get("LOCALAPPDATA")
-    return Path(base or Path.home() / ".cache") / "langwidere"
+    if not base:
+        try:
+            base = Path.home() / ".cache"
+        except (RuntimeError, KeyError):          # no home folder (a bare service account)
+            return None
+    return Path(base) / "langwidere"

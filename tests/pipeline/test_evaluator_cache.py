@@ -35,6 +35,13 @@ def test_cache_folder_from_the_environment(monkeypatch, tmp_path):
     monkeypatch.delenv("LW_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert cache_dir() == tmp_path / "xdg" / "langwidere"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert cache_dir() is None                   # no home folder: no cache, no error
 
 
 def test_a_cached_evaluator_bakes_the_same_bytes(small_shot_inputs, tmp_path, monkeypatch):
