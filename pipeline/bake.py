@@ -170,9 +170,13 @@ def _evaluator_file(key) -> Path | None:
         h = hashlib.sha256(f"{sys.version_info[:2]}|{numpy.__version__}|{scipy.__version__}|"
                            f"{lw_usd.__version__}".encode())
         root = Path(lw_usd.__file__).parent
-        for part in ("hbspline", "muscles", "face"):
-            for src in sorted((root / part).rglob("*.py")):
-                h.update(src.relative_to(root).as_posix().encode() + b"\0" + src.read_bytes())
+        try:
+            for part in ("hbspline", "muscles", "face"):
+                for src in sorted((root / part).rglob("*.py")):
+                    h.update(src.relative_to(root).as_posix().encode() + b"\0"
+                             + src.read_bytes())
+        except OSError:                 # the source cannot be read: no cache (never stale)
+            return None
         _CODE.append(h.hexdigest()[:16])
     name = hashlib.sha256(f"{key}|{_CODE[0]}".encode()).hexdigest()[:32]
     return folder / "evaluators" / f"{name}.pickle"
