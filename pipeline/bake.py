@@ -193,9 +193,12 @@ def _cached_evaluator(key):
     try:
         with open(path, "rb") as fh:
             ev = pickle.load(fh)
-        os.utime(path)                          # most recently used: pruned last
     except Exception:  # noqa: BLE001 - missing, truncated, from another build: rebuild
         return None
+    try:
+        os.utime(path)                          # most recently used: pruned last
+    except OSError:                             # a read-only (shared) cache folder
+        pass
     from lw_usd.face.evaluate import HeadEvaluator
 
     return ev if isinstance(ev, HeadEvaluator) else None

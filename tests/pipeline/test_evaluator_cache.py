@@ -140,3 +140,25 @@ def test_a_changed_rig_or_head_is_another_file(small_shot_inputs, monkeypatch, c
     else:
         after = bake._evaluator_file((pickle.dumps(head) + b"x", "mesh", None))
     assert before.parent == after.parent and before != after
+
+
+def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypatch):
+    """A cache folder the user cannot write (a studio's shared, prepared one) still serves its
+    evaluators."""
+    import lw_usd.face.evaluate as evaluate
+
+    head, anim = small_shot_inputs
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("LW_CACHE_DIR", str(folder))
+    _fresh()
+    _bake(head, anim, tmp_path / "a.usd")
+
+    def refuse(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "utime", refuse)
+    monkeypatch.setattr(evaluate, "make_head_evaluator",
+                        lambda *a, **k: pytest.fail("built an evaluator the cache holds"))
+    _fresh()
+    _bake(head, anim, tmp_path / "b.usd")
+    assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
