@@ -37,7 +37,7 @@ from _common import emit  # noqa: E402
 from pipeline.bake import chunk_folder  # noqa: E402
 
 
-def _inputs(folder: Path, seconds: float, samples: int | None = None):
+def _inputs(folder: Path, seconds: float, samples: int | None = None, head_file: str = "head.usda"):
     from dataclasses import replace
 
     from lw_usd.anim import make_performance, make_resolver
@@ -48,12 +48,12 @@ def _inputs(folder: Path, seconds: float, samples: int | None = None):
     head = build_head("default")
     if samples is not None:
         head = replace(head, samples_per_patch=samples)
-    write_head(head, folder / "head.usda")
+    write_head(head, folder / head_file)
     perf = make_performance(seconds, fps=24, blink=True, say=None,
                             emotions=[("happiness", 0.6)], seed=3,
                             resolver=make_resolver(au_table(), emotion_table=emotion_table()))
     write_animation(perf, folder / f"anim_{int(seconds)}.usda")
-    return folder / "head.usda", folder / f"anim_{int(seconds)}.usda"
+    return folder / head_file, folder / f"anim_{int(seconds)}.usda"
 
 
 def _settle() -> None:
@@ -135,11 +135,15 @@ def main(argv=None) -> int:
                     "this one (default: the system's; /dev/shm leaves the disk's page cache "
                     "out of the figures)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per figure (best is kept)")
+    ap.add_argument("--head-format", choices=("usda", "usdc"), default="usda",
+                    help="the head asset as text (the default head's form, as lw demo writes "
+                    "it) or as a crate file")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)
-        head, anim10 = _inputs(folder, 10.0)        # 241 frames
-        _, anim100 = _inputs(folder, 100.0)         # 2401 frames
+        name = f"head.{args.head_format}"
+        head, anim10 = _inputs(folder, 10.0, head_file=name)        # 241 frames
+        _, anim100 = _inputs(folder, 100.0, head_file=name)         # 2401 frames
         _bake(head, anim10, folder / "warm.usd", "--frames", "0:23")       # imports, caches
         _remove(folder / "warm.usd")
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
@@ -189,6 +193,7 @@ def main(argv=None) -> int:
             "ratio_cpu": round(min(cpu240) / min(_FLOOR_CPU), 3),
             "repeat": args.repeat,
             "folder": tempfile.gettempdir() if args.dir is None else args.dir,
+            "head_format": args.head_format,
             "loadavg_1min_at_start": None if load is None else round(load, 2),
         }
         if args.memory:
