@@ -273,6 +273,12 @@ class Tessellation:
         sv = _make_stencil(np.asarray(self._bv[0]), np.asarray(self._bv[1]))
         return None if su is None or sv is None else (su, sv)
 
+    @property
+    def _padded_net_shape(self) -> tuple[int, int]:
+        """The net with the stencils' wrapped rows and columns around it."""
+        su, sv = self._stencils
+        return self.net_shape[0] + sum(su.pad), self.net_shape[1] + sum(sv.pad)
+
     def _stencil_batch(self, x: np.ndarray, nf: int, f0: int, f1: int, dt: np.dtype,
                        out: tuple[np.ndarray, ...], extent: np.ndarray | None) -> None:
         """Frames ``f0 .. f1 - 1`` of :meth:`evaluate_point_major` with the stencils.
@@ -325,16 +331,11 @@ class Tessellation:
         so the same bits, in one pass over the block's nets instead of a dozen."""
         nu, nv = self.net_shape
         su, sv = self._stencils
-        npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
+        npu, npv = self._padded_net_shape
         b = f1 - f0
-        key = ("kws", threading.get_ident(), b)
-        work = self._cache.get(key)
-        if work is None:
-            mine = [k for k in list(self._cache) if k[0] == "kws" and k[1] == key[1]]
-            for k in mine[: max(0, len(mine) - 1)]:     # two sizes: a full batch, a remainder
-                self._cache.pop(k, None)
-            row = self.shape[1] * 3 * b
-            work = self._cache[key] = np.empty(npv * 3 * b + (2 * npu + 6) * row, np.float32)
+        row = self.shape[1] * 3 * b
+        work = _sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
+            npv * 3 * b + (2 * npu + 6) * row, np.float32))
         progs = self._cache.get(("kprog",))
         if progs is None:
             progs = self._cache[("kprog",)] = tuple(
@@ -345,28 +346,24 @@ class Tessellation:
 
     def _stencil_workspace(self, dt: np.dtype, b: int) -> dict:
         """Per-thread buffers and operation lists of :meth:`_stencil_batch` for ``b`` frames."""
-        key = ("sws", threading.get_ident(), dt.str, b)
-        ws = self._cache.get(key)
-        if ws is None:
-            mine = [k for k in list(self._cache) if k[0] == "sws" and k[1:3] == key[1:3]]
-            for k in mine[: max(0, len(mine) - 1)]:     # two sizes: a full batch, a remainder
-                self._cache.pop(k, None)
-            su, sv = self._stencils
-            nu, nv = self.net_shape
-            nus, nvs = self.shape
-            npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
-            ws = {"xp": np.empty((3, b, npu, npv), dt)}
-            for name in ("a", "d", "ta"):
-                ws[name] = np.empty((3, b, npu, nvs), dt)
-            for name in ("p", "su", "sv", "n", "tu"):
-                ws[name] = np.empty((3, b, nus, nvs), dt)
-            ws["t"], ws["s"] = np.empty((b, nus, nvs), dt), np.empty((b, nus, nvs), dt)
-            ws["v0"] = _stencil_ops(sv, 0, ws["xp"], ws["a"], ws["ta"], -1, dt)
-            ws["v1"] = _stencil_ops(sv, 1, ws["xp"], ws["d"], ws["ta"], -1, dt)
-            ws["u0"] = _stencil_ops(su, 0, ws["a"], ws["p"], ws["tu"], -2, dt)
-            ws["u1"] = _stencil_ops(su, 1, ws["a"], ws["su"], ws["tu"], -2, dt)
-            ws["du"] = _stencil_ops(su, 0, ws["d"], ws["sv"], ws["tu"], -2, dt)
-            self._cache[key] = ws
+        return _sized_buffers(self._cache, ("sws", threading.get_ident(), dt.str, b),
+                              lambda: self._make_stencil_workspace(dt, b))
+
+    def _make_stencil_workspace(self, dt: np.dtype, b: int) -> dict:
+        su, sv = self._stencils
+        nus, nvs = self.shape
+        npu, npv = self._padded_net_shape
+        ws = {"xp": np.empty((3, b, npu, npv), dt)}
+        for name in ("a", "d", "ta"):
+            ws[name] = np.empty((3, b, npu, nvs), dt)
+        for name in ("p", "su", "sv", "n", "tu"):
+            ws[name] = np.empty((3, b, nus, nvs), dt)
+        ws["t"], ws["s"] = np.empty((b, nus, nvs), dt), np.empty((b, nus, nvs), dt)
+        ws["v0"] = _stencil_ops(sv, 0, ws["xp"], ws["a"], ws["ta"], -1, dt)
+        ws["v1"] = _stencil_ops(sv, 1, ws["xp"], ws["d"], ws["ta"], -1, dt)
+        ws["u0"] = _stencil_ops(su, 0, ws["a"], ws["p"], ws["tu"], -2, dt)
+        ws["u1"] = _stencil_ops(su, 1, ws["a"], ws["su"], ws["tu"], -2, dt)
+        ws["du"] = _stencil_ops(su, 0, ws["d"], ws["sv"], ws["tu"], -2, dt)
         return ws
 
     def _separable(self, dt: np.dtype) -> dict:
@@ -393,22 +390,15 @@ class Tessellation:
 
     def _batch_workspace(self, dt: np.dtype, nf: int) -> dict:
         """Per-thread buffers of :meth:`evaluate_point_major` (two batch sizes kept)."""
-        key = ("bws", threading.get_ident(), dt.str, nf)
-        ws = self._cache.get(key)
-        if ws is None:
-            mine = [k for k in list(self._cache) if k[0] == "bws" and k[1:3] == key[1:3]]
-            for k in mine[: max(0, len(mine) - 1)]:
-                self._cache.pop(k, None)
-            nu, nv = self.net_shape
-            nvs = self.shape[1]
-            n = self.n_points
-            ws = {"x": np.empty((3, nu * nv, nf), dt), "a": np.empty((3, nu * nvs, nf), dt),
-                  "d": np.empty((3, nu * nvs, nf), dt), "p": np.empty((3, n, nf), dt),
-                  "su": np.empty((3, n, nf), dt), "sv": np.empty((3, n, nf), dt),
-                  "n": np.empty((3, n, nf), dt), "t": np.empty((n, nf), dt),
-                  "s": np.empty((n, nf), dt), "fold": np.empty(((n + 1) // 2, nf), dt)}
-            self._cache[key] = ws
-        return ws
+        nu, nv = self.net_shape
+        nvs = self.shape[1]
+        n = self.n_points
+        return _sized_buffers(self._cache, ("bws", threading.get_ident(), dt.str, nf), lambda: {
+            "x": np.empty((3, nu * nv, nf), dt), "a": np.empty((3, nu * nvs, nf), dt),
+            "d": np.empty((3, nu * nvs, nf), dt), "p": np.empty((3, n, nf), dt),
+            "su": np.empty((3, n, nf), dt), "sv": np.empty((3, n, nf), dt),
+            "n": np.empty((3, n, nf), dt), "t": np.empty((n, nf), dt),
+            "s": np.empty((n, nf), dt), "fold": np.empty(((n + 1) // 2, nf), dt)})
 
     def points(self, net: np.ndarray, *, dtype=np.float64) -> np.ndarray:
         """Surface points ``(..., n, 3)`` of a net ``(..., nu, nv, 3)`` (or flat)."""
@@ -447,6 +437,19 @@ class Tessellation:
             if not np.shares_memory(v, o):
                 o[...] = v.reshape(o.shape)
         return tuple(out[: 2 if normals else 1])
+
+
+def _sized_buffers(cache: dict, key: tuple, make):
+    """``cache[key]``, made by ``make()`` the first time; ``key`` is ``(kind, thread, ...,
+    size)`` and a thread keeps two sizes of a kind (a bake alternates between its block and a
+    shorter last one), so the oldest other size is dropped first."""
+    got = cache.get(key)
+    if got is None:
+        mine = [k for k in list(cache) if k[:-1] == key[:-1]]
+        for k in mine[: max(0, len(mine) - 1)]:
+            cache.pop(k, None)
+        got = cache[key] = make()
+    return got
 
 
 _SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache
