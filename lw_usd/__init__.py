@@ -5,6 +5,14 @@ The numerical core (:mod:`lw_usd.hbspline`, :mod:`lw_usd.muscles`, :mod:`lw_usd.
 and importing it registers the langwidere schema plugin with USD.
 """
 
+import os
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "kernels_turned_off"]
+
+
+def kernels_turned_off() -> bool:
+    """Whether ``LW_KERNELS`` (``off``, ``0``, ``no`` or ``false``) asks for the numpy paths
+    where the compiled kernels are built (they give the same bits)."""
+    return os.environ.get("LW_KERNELS", "").strip().lower() in ("0", "off", "no", "false")

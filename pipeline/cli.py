@@ -9,7 +9,6 @@ one line and exit status 1; other internal errors exit 1 with their traceback.
 from __future__ import annotations
 
 import importlib
-import os
 import sys
 
 __all__ = ["main", "entry", "STAGES"]
@@ -64,8 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             folder = Path(lw_usd.__file__).parent / "hbspline"
             built = any((folder / f"_kernels{s}").exists() for s in EXTENSION_SUFFIXES)
             kernels = "built" if built else "not built (no C compiler at install: numpy path)"
-            if built and os.environ.get("LW_KERNELS", "").strip().lower() in (
-                    "0", "off", "no", "false"):
+            if built and lw_usd.kernels_turned_off():
                 kernels = "built, off (LW_KERNELS)"
             print(f"lw (langwidere) {lw_usd.__version__}, compiled kernels {kernels}")
             return 0

@@ -10,7 +10,6 @@ level-k net (midpoint refinement, so a zero offset reproduces the coarser surfac
 from __future__ import annotations
 
 import math
-import os
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from lw_usd import kernels_turned_off
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis, make_basis
 
@@ -29,7 +29,7 @@ except ImportError:  # pragma: no cover - scipy without the private kernel
 
 try:  # the compiled kernels (optional: built by `pip install` where a C compiler is;
     # LW_KERNELS=off uses the numpy/scipy paths, which give the same bits)
-    if os.environ.get("LW_KERNELS", "").strip().lower() in ("0", "off", "no", "false"):
+    if kernels_turned_off():
         raise ImportError("LW_KERNELS=off")
     from lw_usd.hbspline import _kernels
 except ImportError:  # pragma: no cover
