@@ -15,7 +15,7 @@ import sys
 
 from pipeline.common import check_output, make_parser, print_json
 
-__all__ = ["main", "parse_frames", "render_frames", "iter_frames"]
+__all__ = ["main", "parse_frames", "iter_frames"]
 
 
 def _parser():
@@ -77,11 +77,6 @@ def _size(text: str) -> tuple[int, int]:
 MAX_SHEET_PIXELS = 256 * 2**20
 
 
-def render_frames(geometry, *, view: str, size: tuple[int, int]):
-    """Render every frame of a :class:`~lw_usd.usd.shot_io.ShotGeometry` with one camera."""
-    return list(iter_frames(geometry, view=view, size=size))
-
-
 def geometry_bounds(geometry):
     """The box around every point of every frame of a ShotGeometry, ``(2, 3)``."""
     from lw_usd.render import bounds_of
@@ -90,8 +85,8 @@ def geometry_bounds(geometry):
 
 
 def iter_frames(geometry, *, view: str, size: tuple[int, int], camera=None):
-    """The images of :func:`render_frames` one at a time (one camera framing every frame, or
-    ``camera``)."""
+    """The rendered frames of a :class:`~lw_usd.usd.shot_io.ShotGeometry`, one at a time, with
+    one camera framing every frame (or ``camera``)."""
     import numpy as np
 
     from lw_usd.render import MeshDraw, make_camera, render
