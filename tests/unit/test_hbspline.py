@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from geometry_fixtures import random_offsets, torus_base
+from geometry_fixtures import bumpy_hierarchy, point_major, random_offsets, torus_base
 from naive_bspline import clamped_basis, periodic_basis, surface_point
 
 from lw_usd.errors import SurfaceError
@@ -320,19 +320,9 @@ def _reference_push_down(ops, base_points, hook=None, offsets=None):
     return nets
 
 
-def _hierarchy(periodic, levels=4, seed=3):
-    nu, nv = 7, 5
-    base = torus_base(nu, nv) + np.random.default_rng(seed).normal(scale=0.3, size=(nu, nv, 3))
-    hs = make_hierarchy(base, levels=levels, periodic=periodic)
-    counts = [min(25 * 2**k, int(np.prod(hs.grid_shape(k))) // 2) for k in range(1, levels)]
-    lv, ij, vals = random_offsets(hs, counts, seed=seed)
-    return make_hierarchy(base, levels=levels, periodic=periodic, offset_levels=lv,
-                          offset_indices=ij, offset_values=vals)
-
-
 @pytest.mark.parametrize("periodic", [(True, True), (False, False), (True, False), (False, True)])
 def test_push_down_matches_reference_formulation(periodic):
-    hs = _hierarchy(periodic)
+    hs = bumpy_hierarchy(periodic)
     ops = make_operators(hs)
     fast = push_down(ops, grid=False)
     ref = _reference_push_down(ops, hs.base_points)
@@ -384,7 +374,7 @@ def test_push_down_float32(torus_hs):
 @pytest.mark.parametrize("periodic, samples, level", [
     ((True, True), 5, 3), ((False, False), 4, 2), ((True, False), 6, 3), ((False, True), 3, 1)])
 def test_tessellation_fast_path_matches_sparse_basis(periodic, samples, level):
-    hs = _hierarchy(periodic)
+    hs = bumpy_hierarchy(periodic)
     net = push_down(make_operators(hs))[level]
     tess = make_tessellation(hs, samples, level=level)
     flat = net.reshape(-1, 3)
@@ -429,12 +419,6 @@ def test_tessellation_writes_through_non_contiguous_batched_outputs(torus_hs):
             assert np.array_equal(out[0][i, j], p) and np.array_equal(out[1][i, j], nn)
 
 
-def _point_major(nets: np.ndarray) -> np.ndarray:
-    """``(F, nu, nv, 3)`` nets in the rig's point-major layout ``(nu * nv, F * 3)``."""
-    f = nets.shape[0]
-    return np.ascontiguousarray(nets.reshape(f, -1, 3).transpose(1, 0, 2).reshape(-1, f * 3))
-
-
 @pytest.mark.parametrize("periodic, samples, level, stencil", [
     ((True, True), 5, 3, True), ((True, True), 8, 3, True), ((True, True), 3, 2, True),
     ((True, True), 12, 2, True), ((True, False), 6, 3, False), ((False, False), 4, 2, False)])
@@ -442,7 +426,7 @@ def _point_major(nets: np.ndarray) -> np.ndarray:
 def test_batched_tessellation_matches_sparse_basis(periodic, samples, level, stencil, dtype):
     """The bake's batched path: stencils on a torus (any samples per patch), sparse products
     otherwise; points, normals and bounds against the sparse basis, frame by frame."""
-    hs = _hierarchy(periodic)
+    hs = bumpy_hierarchy(periodic)
     net = push_down(make_operators(hs))[level]
     tess = make_tessellation(hs, samples, level=level)
     assert (tess._stencils is not None) == stencil
@@ -451,7 +435,7 @@ def test_batched_tessellation_matches_sparse_basis(periodic, samples, level, ste
     n = tess.n_points
     pts, nrm = np.empty((5, n, 3), dtype), np.empty((5, n, 3), dtype)
     ext = np.empty((5, 2, 3), dtype)
-    tess.evaluate_point_major(_point_major(nets), 5, (pts, nrm), dtype=dtype, extent=ext)
+    tess.evaluate_point_major(point_major(nets), 5, (pts, nrm), dtype=dtype, extent=ext)
     tol = 1e-10 if dtype == np.float64 else 1e-5
     for f in range(5):
         flat = nets[f].reshape(-1, 3)
@@ -463,14 +447,14 @@ def test_batched_tessellation_matches_sparse_basis(periodic, samples, level, ste
                                                                           pts.max(axis=1))
     # a frame's values do not depend on the frames batched with it
     one = (np.empty((1, n, 3), dtype), np.empty((1, n, 3), dtype))
-    tess.evaluate_point_major(_point_major(nets[3:4]), 1, one, dtype=dtype)
+    tess.evaluate_point_major(point_major(nets[3:4]), 1, one, dtype=dtype)
     assert np.array_equal(one[0][0], pts[3]) and np.array_equal(one[1][0], nrm[3])
 
 
 def test_batched_tessellation_refuses_outputs_it_cannot_write(torus_hs):
     tess = make_tessellation(torus_hs, 4)
     net = push_down(make_operators(torus_hs))[-1]
-    x = _point_major(net[None])
+    x = point_major(net[None])
     n = tess.n_points
     for bad in (np.empty((1, n, 4), np.float32)[..., :3], np.empty((1, n, 3), np.float64),
                 np.empty((2, n, 3), np.float32)):

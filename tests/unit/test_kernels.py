@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from geometry_fixtures import random_offsets, torus_base
+from geometry_fixtures import bumpy_hierarchy, point_major
 
 from lw_usd.hbspline import hierarchy as hier
-from lw_usd.hbspline import make_hierarchy, make_operators, make_tessellation, push_down
+from lw_usd.hbspline import make_operators, make_tessellation, push_down
 from lw_usd.hbspline import tessellate as tessmod
 
 kernels = hier._kernels
@@ -43,20 +43,6 @@ def test_kernels_are_not_older_than_their_source():
         f"{built.name} is older than {source.name}: rebuild it with `pip install -e .`")
 
 
-def _torus(seed=3, nu=7, nv=5, levels=4):
-    base = torus_base(nu, nv) + np.random.default_rng(seed).normal(scale=0.3, size=(nu, nv, 3))
-    hs = make_hierarchy(base, levels=levels, periodic=(True, True))
-    counts = [min(25 * 2**k, int(np.prod(hs.grid_shape(k))) // 2) for k in range(1, levels)]
-    lv, ij, vals = random_offsets(hs, counts, seed=seed)
-    return make_hierarchy(base, levels=levels, periodic=(True, True), offset_levels=lv,
-                          offset_indices=ij, offset_values=vals)
-
-
-def _point_major(nets: np.ndarray) -> np.ndarray:
-    f = nets.shape[0]
-    return np.ascontiguousarray(nets.reshape(f, -1, 3).transpose(1, 0, 2).reshape(-1, f * 3))
-
-
 def _numpy_path(tess, x, nf, normals=True, extent=True):
     n = tess.n_points
     out = tuple(np.full((nf, n, 3), 7.0, np.float32) for _ in range(2 if normals else 1))
@@ -82,14 +68,14 @@ def test_stencil_kernel_gives_the_numpy_bits(samples, level, frames):
     """Points, normals and extents of the compiled stencil tessellation equal the numpy
     stencil path bit for bit: any samples per patch, blocks longer than a kernel call and a
     remainder, a net with a degenerate (zero) normal."""
-    hs = _torus()
+    hs = bumpy_hierarchy()
     net = push_down(make_operators(hs))[level]
     tess = make_tessellation(hs, samples, level=level)
     assert tess._stencils is not None
     rng = np.random.default_rng(samples)
     nets = np.stack([net + rng.normal(0.0, 0.05, net.shape) for _ in range(frames)])
     nets[0, 2:10] = nets[0, 2]      # rows of equal CVs: points between them have S_u = 0
-    x = _point_major(nets)
+    x = point_major(nets)
     for normals, extent in ((True, True), (False, True), (True, False)):
         (p0, *n0), e0 = _numpy_path(tess, x, frames, normals, extent)
         (p1, *n1), e1 = _kernel_path(tess, x, frames, normals, extent)
@@ -104,12 +90,12 @@ def test_stencil_kernel_gives_the_numpy_bits(samples, level, frames):
 
 @needs_kernels
 def test_stencil_kernel_propagates_nan_like_numpy():
-    hs = _torus()
+    hs = bumpy_hierarchy()
     net = push_down(make_operators(hs))[2]
     tess = make_tessellation(hs, 4, level=2)
     nets = np.stack([net, net])
     nets[1, 3, 2, 1] = np.nan
-    x = _point_major(nets)
+    x = point_major(nets)
     (p0, n0), e0 = _numpy_path(tess, x, 2)
     (p1, n1), e1 = _kernel_path(tess, x, 2)
     assert np.array_equal(p0, p1, equal_nan=True) and np.array_equal(n0, n1, equal_nan=True)
@@ -119,10 +105,10 @@ def test_stencil_kernel_propagates_nan_like_numpy():
 
 @needs_kernels
 def test_stencil_kernel_refuses_what_it_cannot_do():
-    hs = _torus()
+    hs = bumpy_hierarchy()
     tess = make_tessellation(hs, 4, level=2)
     net = push_down(make_operators(hs))[2]
-    x = _point_major(net[None])
+    x = point_major(net[None])
     nu, nv = tess.net_shape
     su, sv = tess._stencils
     npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
@@ -156,7 +142,7 @@ def test_csr_kernel_gives_scipy_bits():
     mats = [sp.random(300, 200, density=0.03, format="csr", random_state=1)]
     mats[0].data -= 0.5
     mats.append(sp.csr_matrix((np.array([1.0, -2.0]), ([0, 3], [7, 7])), shape=(6, 200)))
-    ops = make_operators(_torus())
+    ops = make_operators(bumpy_hierarchy())
     plans = hier._plans(ops, np.dtype(np.float64))
     mats += [plans[k][name] for k in range(1, len(plans)) for name in ("refine_v", "refine_u")
              if name in plans[k]]
