@@ -21,6 +21,7 @@ interleaved, each on fresh files deleted after it. Last line: one JSON object.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import shutil
 import subprocess
@@ -37,15 +38,22 @@ from _common import emit  # noqa: E402
 from pipeline.bake import chunk_folder  # noqa: E402
 
 
+@functools.cache
+def _default_head():
+    """The default head, built once per run (building it takes seconds)."""
+    from lw_usd.face.build import build_head
+
+    return build_head("default")
+
+
 def _inputs(folder: Path, seconds: float, samples: int | None = None, head_file: str = "head.usda"):
     from dataclasses import replace
 
     from lw_usd.anim import make_performance, make_resolver
-    from lw_usd.face.build import build_head
     from lw_usd.face.facs import au_table, emotion_table
     from lw_usd.usd import write_animation, write_head
 
-    head = build_head("default")
+    head = _default_head()
     if samples is not None:
         head = replace(head, samples_per_patch=samples)
     write_head(head, folder / head_file)
