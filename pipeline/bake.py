@@ -208,26 +208,22 @@ def _cache_evaluator(key, ev) -> None:
     """Write the evaluator to the cache folder (atomically; a folder that cannot be written
     only means no cache) and keep the :data:`_MAX_CACHED_FILES` most recently used."""
     import pickle
-    import tempfile
+
+    from pipeline.common import atomic_path
 
     path = _evaluator_file(key)
     if path is None:
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                pickle.dump(ev, fh, protocol=5)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        files = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            pickle.dump(ev, fh, protocol=5)
+        files = sorted((p for p in path.parent.glob("*.pickle") if not p.name.startswith(".")),
+                       key=lambda p: p.stat().st_mtime)
         for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
             old.unlink(missing_ok=True)
         now = time.time()
-        for left in path.parent.glob(".*.tmp"):        # of writers killed mid-write
+        for left in path.parent.glob(".*.tmp.pickle"):   # of writers killed mid-write
             if now - left.stat().st_mtime > 3600:
                 left.unlink(missing_ok=True)
     except OSError:

@@ -87,7 +87,7 @@ def test_a_damaged_cache_file_is_rebuilt_and_an_unusable_folder_ignored(small_sh
     _bake(head, anim, tmp_path / "b.usd")
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
     assert path.stat().st_size > 1000                            # rewritten whole
-    assert not [p for p in (folder / "evaluators").iterdir() if p.suffix == ".tmp"]
+    assert not [p for p in (folder / "evaluators").iterdir() if ".tmp" in p.name]
     blocked = tmp_path / "not_a_folder"
     blocked.write_text("")
     monkeypatch.setenv("LW_CACHE_DIR", str(blocked))
@@ -111,7 +111,8 @@ def test_the_cache_keeps_the_most_recently_used(small_shot_inputs, tmp_path, mon
     names = _files(folder)
     assert len(names) == 2 and kept not in names
     # the temporary file of a writer killed an hour ago goes, a fresh one (being written) stays
-    old, fresh = folder / "evaluators" / ".a.x.tmp", folder / "evaluators" / ".b.y.tmp"
+    old = folder / "evaluators" / ".a.x.tmp.pickle"
+    fresh = folder / "evaluators" / ".b.y.tmp.pickle"
     old.write_bytes(b"x")
     fresh.write_bytes(b"x")
     os.utime(old, (1, 1))
