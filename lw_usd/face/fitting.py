@@ -16,9 +16,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd.hbspline import (
     HierarchicalSurface,
@@ -29,6 +29,9 @@ from lw_usd.hbspline import (
     push_down,
 )
 from lw_usd.hbspline.fit import damped_solve, store_offsets, support_max
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = ["HeadFitReport", "fit_head_surface"]
 
@@ -66,6 +69,8 @@ def _normals(bases, k: int, uv: np.ndarray, net: np.ndarray) -> np.ndarray:
 
 def _laplacian(nu: int, nv: int) -> sp.csr_matrix:
     """Periodic 5-point grid Laplacian ``(nu*nv, nu*nv)`` (row-major i*nv + j)."""
+    import scipy.sparse as sp
+
     i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
     me = (i * nv + j).ravel()
     steps = ((1, 0), (-1, 0), (0, 1), (0, -1))

@@ -29,9 +29,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from lw_usd.errors import FaceError
 from lw_usd.face import shape
@@ -40,6 +40,9 @@ from lw_usd.face.model import Head
 from lw_usd.face.names import MUSCLE_BASES
 from lw_usd.hbspline import evaluate_net, make_operators, push_down
 from lw_usd.muscles.model import Muscle, make_muscle
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    from scipy.spatial import cKDTree
 
 __all__ = [
     "MUSCLE_BASES",
@@ -111,6 +114,8 @@ def make_skin_query(head: Head, *, per_patch: int = 32) -> SkinQuery:
     head : Head                 a head with the default parameterization and landmarks
     per_patch : int             samples per level-0 patch along each direction
     """
+    from scipy.spatial import cKDTree
+
     hs = head.surface
     net = push_down(make_operators(hs))[-1]
     top = hs.levels - 1

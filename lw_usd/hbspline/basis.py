@@ -11,11 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = ["UniformBasis", "make_basis", "cubic_weights", "design_matrix"]
 
@@ -158,6 +161,8 @@ class UniformBasis:
 
     def design(self, t: np.ndarray, deriv: int = 0) -> sp.csr_matrix:
         """Sparse collocation matrix ``(len(t), n_cv)``: row r holds the basis at ``t[r]``."""
+        import scipy.sparse as sp
+
         idx, w = self.locate(t, deriv)
         rows = np.repeat(np.arange(idx.shape[0]), 4)
         m = sp.csr_matrix((w.ravel(), (rows, idx.ravel())), shape=(idx.shape[0], self.n_cv))
@@ -176,6 +181,8 @@ class UniformBasis:
         Periodic: the Lane–Riesenfeld masks ``(1, 6, 1)/8`` (vertex) and ``(1, 1)/2`` (edge).
         Clamped: exact knot insertion, computed by collocation at the fine Greville nodes.
         """
+        import scipy.sparse as sp
+
         n = self.n_cv
         if self.periodic:
             i = np.arange(n)
@@ -215,6 +222,8 @@ def design_matrix(bu: UniformBasis, bv: UniformBasis, uv: np.ndarray,
     Row ``r`` holds the 16 basis values (or derivatives ``deriv``) at ``uv[r]``; columns are the
     row-major CV indices ``i * bv.n_cv + j``.
     """
+    import scipy.sparse as sp
+
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     iu, wu = bu.locate(uv[:, 0], deriv[0])
     iv, wv = bv.locate(uv[:, 1], deriv[1])

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import design_matrix
@@ -23,6 +23,9 @@ from lw_usd.hbspline.hierarchy import (
     make_operators,
     push_down,
 )
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = ["FitReport", "fit_hierarchy", "sample_grid", "damped_solve", "support_max",
            "store_offsets"]
@@ -69,6 +72,7 @@ def damped_solve(a: sp.csr_matrix, r: np.ndarray, damping: float,
     """Damped least squares ``min |a x - r|^2 + lam |x|^2 (+ mu |smooth x|^2)`` via the normal
     equations, ``lam = damping * s`` and ``mu = smoothing * s`` relative to the mean diagonal
     ``s`` of ``a^T a``; ``r`` may have several columns."""
+    import scipy.sparse as sp
     import scipy.sparse.linalg as spla  # here: keeps `import lw_usd.hbspline` light
 
     ata = (a.T @ a).tocsc()

@@ -14,18 +14,16 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd import kernels_turned_off
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis, make_basis
 
-try:  # scipy's kernel for csr @ dense that accumulates into a given output
-    from scipy.sparse._sparsetools import csr_matvecs as _matvecs
-except ImportError:  # pragma: no cover - scipy without the private kernel
-    _matvecs = None
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 try:  # the compiled kernels (optional: built by `pip install` where a C compiler is;
     # LW_KERNELS=off uses the numpy/scipy paths, which give the same bits)
@@ -281,6 +279,8 @@ class LevelOperators:
 
 
 def _tensor(bu: UniformBasis, bv: UniformBasis, du: int, dv: int) -> sp.csr_matrix:
+    import scipy.sparse as sp
+
     mu = bu.design(bu.nodes(), du)
     mv = bv.design(bv.nodes(), dv)
     return sp.kron(mu, mv, format="csr")
@@ -292,6 +292,8 @@ def make_operators(hs: HierarchicalSurface, *, all_active: bool = False) -> Leve
     With ``all_active`` every vertex of every level gets a frame operator, so
     :func:`push_down` accepts arbitrary dense ``offsets`` (editing and fitting use this).
     """
+    import scipy.sparse as sp
+
     L = hs.levels
     bases = hs.bases
     refine, pos, du, dv = [], [], [], []
@@ -424,12 +426,14 @@ def spmm(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
 
 def _spmm_scipy(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     """:func:`spmm` by scipy (zero-fill, then its accumulating product)."""
-    if _matvecs is None:  # pragma: no cover
+    try:  # scipy's kernel for csr @ dense that accumulates into a given output
+        from scipy.sparse._sparsetools import csr_matvecs
+    except ImportError:  # pragma: no cover - scipy without the private kernel
         out[...] = m @ x
         return out
     out.fill(0)
-    _matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
-             out.ravel())
+    csr_matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),
+                out.ravel())
     return out
 
 
@@ -465,6 +469,8 @@ def _plans(ops: LevelOperators, dt: np.dtype) -> list:
 
 
 def _level_plan(ops: LevelOperators, k: int, dt: np.dtype) -> dict:
+    import scipy.sparse as sp
+
     hs = ops.surface
     act = ops.active[k]
     (bu, bv), (fu, fv) = hs.bases[k - 1], hs.bases[k]

@@ -15,13 +15,16 @@ import math
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis
 from lw_usd.hbspline.hierarchy import HierarchicalSurface, _kernels, spmm  # _kernels: or None
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = ["Tessellation", "make_tessellation", "cage_topology", "grid_quads"]
 
@@ -94,14 +97,20 @@ class Tessellation:
     @cached_property
     def basis(self) -> sp.csr_matrix:
         """Sparse ``(n_points, n_cv)`` basis: ``points = basis @ net.reshape(-1, 3)``."""
+        import scipy.sparse as sp
+
         return sp.kron(self._bu[0], sp.csr_matrix(self._bv[0]), format="csr")
 
     @cached_property
     def basis_du(self) -> sp.csr_matrix:
+        import scipy.sparse as sp
+
         return sp.kron(self._bu[1], sp.csr_matrix(self._bv[0]), format="csr")
 
     @cached_property
     def basis_dv(self) -> sp.csr_matrix:
+        import scipy.sparse as sp
+
         return sp.kron(self._bu[0], sp.csr_matrix(self._bv[1]), format="csr")
 
     def _check(self, net: np.ndarray) -> np.ndarray:
@@ -368,6 +377,8 @@ class Tessellation:
 
     def _separable(self, dt: np.dtype) -> dict:
         """The 1-D bases as sparse operators on point-major nets (cached per dtype)."""
+        import scipy.sparse as sp
+
         key = ("sep", dt.str)
         ops = self._cache.get(key)
         if ops is None:

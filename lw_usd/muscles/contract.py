@@ -11,15 +11,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import HierarchicalSurface, spmm
 from lw_usd.muscles.closure import rotate_entries
 from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, node_parameters
 from lw_usd.muscles.model import Muscle
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = [
     "TYPE_III_MAX_STRETCH",
@@ -67,6 +70,8 @@ def combine_displacements(d: np.ndarray, axis: int = 0) -> np.ndarray:
 
 def basis_rows(hs: HierarchicalSurface, k: int, uv: np.ndarray, deriv=(0, 0)) -> sp.csr_matrix:
     """Sparse ``(n, n_k)`` evaluation of the level-k surface at scattered ``uv (n, 2)``."""
+    import scipy.sparse as sp
+
     bu, bv = hs.bases[k]
     iu, wu = bu.locate(uv[:, 0], deriv[0])
     iv, wv = bv.locate(uv[:, 1], deriv[1])
@@ -309,6 +314,8 @@ def build_level_plan(hs: HierarchicalSurface, k: int, idx: list[int],
                      muscles: Sequence[Muscle], fields: list[MuscleField],
                      lengths: np.ndarray) -> LevelPlan:
     """Stack the fields of the level-k muscles ``idx`` into one :class:`LevelPlan`."""
+    import scipy.sparse as sp
+
     mk = len(idx)
     ent_v, ent_m, wt, wa, wl, bu, ti, t2, t3 = ([] for _ in range(9))
     for j, (mi, f) in enumerate(zip(idx, fields)):

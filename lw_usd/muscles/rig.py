@@ -38,9 +38,9 @@ import threading
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from lw_usd import errors
 from lw_usd.errors import MuscleError, SurfaceError
@@ -66,6 +66,9 @@ from lw_usd.muscles.pose import (
     pose_eyes,
     pose_levels,
 )
+
+if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
+    import scipy.sparse as sp
 
 __all__ = [
     "MuscleWarning",
@@ -495,6 +498,8 @@ def make_muscle_rig(surface: HierarchicalSurface, muscles: Sequence[Muscle],
         Naming the muscle and parameter: bad level, an area of influence that holds no
         control vertex of its level, ends outside a clamped domain, coincident ends.
     """
+    import scipy.sparse as sp
+
     ms = _check_inputs(surface, muscles, bones)
     ops = make_operators(surface) if operators is None else operators
     bare = MuscleRig(surface, ops, (), (), None, np.zeros(0), np.zeros(0), np.zeros(0), (),

@@ -89,3 +89,17 @@ def test_out_of_memory_is_one_line(monkeypatch, capsys):
     assert err.count("\n") == 1 and "lw info: error: out of memory (Unable to allocate 2.00 GiB)" \
         in err and "Traceback" not in err
 
+
+
+def test_reading_a_head_imports_no_scipy(small_shot_inputs):
+    """``lw validate``, ``lw head list`` and reading a head leave scipy (~0.13 s to import)
+    to the code that makes sparse matrices."""
+    head = small_shot_inputs[0]
+    code = ("import sys; from pipeline.cli import main; "
+            f"assert main(['validate', {str(head)!r}]) == 0; "
+            "assert main(['head', 'list']) == 0; "
+            "from lw_usd.usd import read_head, open_stage; read_head(open_stage("
+            f"{str(head)!r})); "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'); "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
