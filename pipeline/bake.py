@@ -154,8 +154,8 @@ _CODE: list[str] = []
 
 def _evaluator_file(key) -> Path | None:
     """The cache file of an evaluator: named by the head's content, form and density, the
-    versions of Python, numpy and scipy (pickles are theirs) and the source of the code that
-    builds evaluators (so a changed rig never loads an old one)."""
+    versions of Python, numpy and scipy (the pickles and the numbers are theirs) and the source
+    of the code that builds evaluators (so a changed rig never loads an old one)."""
     from pipeline.common import cache_dir
 
     folder = cache_dir()
@@ -163,14 +163,14 @@ def _evaluator_file(key) -> Path | None:
         return None
     if not _CODE:
         import numpy
-        import scipy
 
         import lw_usd
 
-        h = hashlib.sha256(f"{sys.version_info[:2]}|{numpy.__version__}|{scipy.__version__}|"
+        h = hashlib.sha256(f"{sys.version_info[:2]}|{numpy.__version__}|"
                            f"{lw_usd.__version__}".encode())
         root = Path(lw_usd.__file__).parent
         try:
+            h.update(_scipy_version())
             for part in ("hbspline", "muscles", "face"):
                 for src in sorted((root / part).rglob("*.py")):
                     h.update(src.relative_to(root).as_posix().encode() + b"\0"
@@ -180,6 +180,17 @@ def _evaluator_file(key) -> Path | None:
         _CODE.append(h.hexdigest()[:16])
     name = hashlib.sha256(f"{key}|{_CODE[0]}".encode()).hexdigest()[:32]
     return folder / "evaluators" / f"{name}.pickle"
+
+
+def _scipy_version() -> bytes:
+    """scipy's version file (version and git revision), read rather than imported: a bake
+    with a cached evaluator imports no scipy (``import scipy`` alone is ~25 ms)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("scipy")
+    if spec is None or not spec.submodule_search_locations:
+        raise OSError("scipy not found")
+    return (Path(list(spec.submodule_search_locations)[0]) / "version.py").read_bytes()
 
 
 def _cached_evaluator(key):
@@ -207,8 +218,7 @@ def _cached_evaluator(key):
 def _cache_evaluator(key, ev) -> None:
     """Write the evaluator to the cache folder (atomically; a folder that cannot be written
     only means no cache) and keep the :data:`_MAX_CACHED_FILES` most recently used."""
-    import pickle
-
+    from lw_usd.hbspline import csr
     from pipeline.common import atomic_path
 
     path = _evaluator_file(key)
@@ -217,7 +227,7 @@ def _cache_evaluator(key, ev) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            pickle.dump(ev, fh, protocol=5)
+            csr.dump(ev, fh)           # loads without importing scipy
         files = sorted((p for p in path.parent.glob("*.pickle") if not p.name.startswith(".")),
                        key=lambda p: p.stat().st_mtime)
         for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
@@ -340,6 +350,8 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
 
+        from lw_usd.hbspline import csr
+
         def run(fn, jobs):
             # ``--workers N``: this process (warm: evaluator built, memory touched) and N - 1
             # pool processes each claim the next chunk from a shared counter when they are
@@ -366,6 +378,8 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                         try:
                             job = make_job()
                         finally:                   # None: a worker builds its own job
+                            if job is not None:     # pickled once; scipy's CSR
+                                job = csr.dumps(job)  # matrices as Csr (see there)
                             for _ in range(n_pool):
                                 inbox.put(job)
                     while (i := _claim(shared, len(jobs))) is not None:
@@ -432,13 +446,16 @@ def _pool_init(inbox, *shared) -> None:
     _preload()                 # while the parent builds the job (else unpickling it imports)
     job = inbox.get() if inbox is not None else None
     if job is not None:
-        _install_job(*job)
+        import pickle
+
+        _install_job(*pickle.loads(job))
 
 
-# what the fork server imports for the pool processes: numpy, scipy.sparse, the evaluator,
-# this module (~0.3 s). Not pxr: registering our schema plugin starts pxr's (TBB) worker
-# threads, which do not survive a fork (numpy's OpenBLAS threads do: OpenBLAS stops them
-# around fork); a pool process imports pxr itself (~0.2 s)
+# what the fork server imports for the pool processes: numpy, the evaluator, this module
+# (~0.2 s; no scipy: the job comes pickled by lw_usd.hbspline.csr). Not pxr: registering our
+# schema plugin starts pxr's (TBB) worker threads, which do not survive a fork (numpy's
+# OpenBLAS threads do: OpenBLAS stops them around fork); a pool process imports pxr itself
+# (~0.2 s)
 _PRELOAD = ("lw_usd.face.evaluate", "pipeline.bake")
 
 

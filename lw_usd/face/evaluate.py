@@ -169,4 +169,11 @@ def make_head_evaluator(head: Head, *, form: str = "mesh",
     tess = None
     if form == "mesh":
         tess = make_tessellation(head.surface, samples_per_patch or head.samples_per_patch)
-    return HeadEvaluator(head, rig, tess, form)
+    ev = HeadEvaluator(head, rig, tess, form)
+    # the operators a bake derives on its first block (refinement plans, bone levels, the
+    # tessellation's programs) are made now, so they travel with a pickled evaluator: one
+    # loaded from the cache folder, or handed to a pool process, makes none (and needs no
+    # scipy, see lw_usd.hbspline.csr)
+    m = len(ev.muscle_names)
+    ev.evaluate(np.zeros((2, m)), np.zeros(2), np.zeros((2, 3)), np.zeros((2, 2)))
+    return ev

@@ -268,9 +268,11 @@ class LevelOperators:
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __getstate__(self) -> dict:
-        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        """Pickled with what is derived once (grid shapes, refinement plans, the bone
+        levels) but without the per-thread workspaces (a worker makes its own)."""
         state = dict(self.__dict__)
-        state["_cache"] = {}
+        state["_cache"] = {k: v for k, v in self._cache.items()
+                           if k[0] in ("grids", "plans", "bone_levels")}
         return state
 
     @property
@@ -429,7 +431,9 @@ def _spmm_scipy(m: sp.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     try:  # scipy's kernel for csr @ dense that accumulates into a given output
         from scipy.sparse._sparsetools import csr_matvecs
     except ImportError:  # pragma: no cover - scipy without the private kernel
-        out[...] = m @ x
+        from lw_usd.hbspline.csr import Csr
+
+        out[...] = (m.scipy() if isinstance(m, Csr) else m) @ x
         return out
     out.fill(0)
     csr_matvecs(m.shape[0], m.shape[1], x.shape[1], m.indptr, m.indices, m.data, x.ravel(),

@@ -79,9 +79,10 @@ class Tessellation:
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __getstate__(self) -> dict:
-        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        """Pickled with what is derived once (the kernel's programs, the sparse operators)
+        but without the per-thread workspaces (a worker makes its own)."""
         state = dict(self.__dict__)
-        state["_cache"] = {}
+        state["_cache"] = {k: v for k, v in self._cache.items() if k[0] in ("kprog", "sep")}
         return state
 
     @property

@@ -116,9 +116,10 @@ class MuscleRig:
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __getstate__(self) -> dict:
-        """Pickled without the per-thread workspaces (a worker makes its own)."""
+        """Pickled with the plans of the sets of active muscles met so far but without the
+        per-thread workspaces (a worker makes its own)."""
         state = dict(self.__dict__)
-        state["_cache"] = {}
+        state["_cache"] = {k: v for k, v in self._cache.items() if k[0] == "sub"}
         return state
 
     # ----------------------------------------------------------------- inputs

@@ -163,3 +163,30 @@ def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypat
     _fresh()
     _bake(head, anim, tmp_path / "b.usd")
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
+
+
+def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
+    """A process that loads its evaluator never imports scipy (~0.13 s of a cold bake), and
+    bakes the bytes of the process that built it, alone or with a pool."""
+    import subprocess
+    import sys
+
+    head, anim = small_shot_inputs
+    env = dict(os.environ, LW_CACHE_DIR=str(tmp_path / "cache"))
+    code = ("import sys; from pipeline.cli import main\n"
+            "assert main(sys.argv[1:]) == 0\n"
+            "sys.exit(3 if 'scipy.sparse' in sys.modules else 0)\n")
+
+    def run(out, *extra):
+        return subprocess.run([sys.executable, "-c", code, "bake", str(head), str(anim), "-o",
+                               str(tmp_path / out), "--quiet", "--chunk", "3", *extra],
+                              env=env, capture_output=True, text=True)
+
+    assert run("built.usd").returncode == 3               # built: scipy made its operators
+    assert _files(tmp_path / "cache")
+    for out, extra in (("loaded.usd", ()), ("pool.usd", ("--workers", "2"))):
+        r = run(out, *extra)
+        assert r.returncode == 0, (out, r.returncode, r.stderr)
+        built = bake.chunk_folder(tmp_path / "built.usd")
+        for f in sorted(built.iterdir()):
+            assert (bake.chunk_folder(tmp_path / out) / f.name).read_bytes() == f.read_bytes()

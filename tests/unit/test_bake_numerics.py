@@ -81,7 +81,14 @@ def test_inactive_muscles_are_left_out_exactly(evaluator):
 def test_evaluator_pickles_without_its_workspaces(evaluator):
     acts, jaw, neck, gaze = _inputs(evaluator, 3)
     ref = evaluator.evaluate(acts, jaw, neck, gaze)
-    copy = pickle.loads(pickle.dumps(evaluator))
-    assert not copy.rig._cache and not copy.tessellation._cache
-    got = copy.evaluate(acts, jaw, neck, gaze)
-    assert np.array_equal(got.points, ref.points) and np.array_equal(got.normals, ref.normals)
+    from lw_usd.hbspline import csr
+
+    for copy in (pickle.loads(pickle.dumps(evaluator)), pickle.loads(csr.dumps(evaluator))):
+        # what is derived once travels (plans, programs, bone levels), no per-thread buffer
+        assert {k[0] for k in copy.rig._cache} <= {"sub"}
+        assert {k[0] for k in copy.tessellation._cache} <= {"kprog", "sep"}
+        assert {k[0] for k in copy.rig.operators._cache} <= {"grids", "plans", "bone_levels"}
+        assert ("kprog",) in copy.tessellation._cache
+        got = copy.evaluate(acts, jaw, neck, gaze)
+        assert np.array_equal(got.points, ref.points)
+        assert np.array_equal(got.normals, ref.normals)
