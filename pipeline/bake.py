@@ -620,7 +620,7 @@ class _Composed:
 def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float,
           composed: _Composed) -> dict:
     import lw_usd
-    from lw_usd.usd.shot_io import read_chunk_key, write_shot
+    from lw_usd.usd.shot_io import write_shot
 
     chunks = plan_chunks(first, last, args.chunk)
     extra = "|".join(map(str, (lw_usd.__version__, first, last, fps, args.form, args.samples,
@@ -639,33 +639,15 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
     else:
+        made = not chunk_dir.exists()
         chunk_dir.mkdir(exist_ok=True)
-        todo = []
-        for a, b in chunks:
-            if read_chunk_key(chunk_path(spec, a, b)) == key:
-                reused += 1
-                progress.update(b - a + 1)
-            else:
-                todo.append((spec, a, b))
-        make_job = None
-        if client is None and todo:       # this process or its pool evaluates: reuse the stage
-            def make_job():
-                return key, composed.job(spec)
-        else:                             # nothing to evaluate here (Dask workers read the
-            composed.stage = None         # inputs themselves; or every chunk is reused)
-        run = _executor(args, len(todo), client, make_job)
-        for path in run(bake_chunk, todo):
-            name = Path(path).stem.split("_")
-            progress.update(int(name[2]) - int(name[1]) + 1)
-        chunk_files = [chunk_path(spec, a, b) for a, b in chunks]
-        keep = {p.name for p in chunk_files} | {"manifest.usda"}
-        for stale in chunk_dir.glob("chunk_*.usdc"):
-            if stale.name not in keep:
-                stale.unlink()
-        from lw_usd.usd.stage_io import stale_temporaries
-
-        for left in stale_temporaries(chunk_dir, "chunk_*"):    # from a killed bake
-            left.unlink(missing_ok=True)
+        try:
+            chunk_files, reused = _bake_chunks(args, spec, chunks, chunk_dir, client, composed,
+                                               progress)
+        except BaseException:
+            if made and not any(chunk_dir.iterdir()):   # a bake that wrote nothing leaves
+                chunk_dir.rmdir()                        # no empty folder behind
+            raise
         data = None
     import numpy as np
 
@@ -687,6 +669,41 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
             "fps": fps, "form": args.form, "chunks": len(chunks),
             "chunks_reused": reused, "seconds": round(dt, 3),
             "frames_per_second": round(n_frames / dt, 2) if dt > 0 else None}
+
+
+def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress):
+    """Bake the chunks of a chunked shot that are missing or stale (run by the executor of
+    ``args``); returns their files in frame order and how many were reused."""
+    from lw_usd.usd.shot_io import read_chunk_key
+    from lw_usd.usd.stage_io import stale_temporaries
+
+    key = spec.key
+    reused = 0
+    todo = []
+    for a, b in chunks:
+        if read_chunk_key(chunk_path(spec, a, b)) == key:
+            reused += 1
+            progress.update(b - a + 1)
+        else:
+            todo.append((spec, a, b))
+    make_job = None
+    if client is None and todo:       # this process or its pool evaluates: reuse the stage
+        def make_job():
+            return key, composed.job(spec)
+    else:                             # nothing to evaluate here (Dask workers read the
+        composed.stage = None         # inputs themselves; or every chunk is reused)
+    run = _executor(args, len(todo), client, make_job)
+    for path in run(bake_chunk, todo):
+        name = Path(path).stem.split("_")
+        progress.update(int(name[2]) - int(name[1]) + 1)
+    chunk_files = [chunk_path(spec, a, b) for a, b in chunks]
+    keep = {p.name for p in chunk_files} | {"manifest.usda"}
+    for stale in chunk_dir.glob("chunk_*.usdc"):
+        if stale.name not in keep:
+            stale.unlink()
+    for left in stale_temporaries(chunk_dir, "chunk_*"):    # from a killed bake
+        left.unlink(missing_ok=True)
+    return chunk_files, reused
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ import contextlib
 import os
 import re
 import secrets
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -81,10 +82,18 @@ def file_label(stage: Usd.Stage, obj: Usd.Object | None = None) -> str:
     return layer_label(root)
 
 
-def tf_message(exc: Tf.ErrorException) -> str:
-    """The USD error text of a ``Tf.ErrorException`` without the C++ function and line."""
+def tf_message(exc: Tf.ErrorException, most: int = 3) -> str:
+    """The USD error text of a ``Tf.ErrorException`` without the C++ function and line: each
+    distinct message once, the first ``most`` of them (a failing write repeats one message
+    for every array it could not write)."""
     found = [" ".join(m.group(1).split()) for m in _TF_ERROR.finditer(str(exc))]
-    return "; ".join(found) if found else " ".join(str(exc).split())
+    if not found:
+        return " ".join(str(exc).split())
+    distinct = list(dict.fromkeys(found))
+    text = "; ".join(distinct[:most])
+    if len(distinct) > most:
+        text += f" (and {len(distinct) - most} more USD error(s))"
+    return text
 
 
 @contextlib.contextmanager
@@ -219,9 +228,17 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
     tmp = target.with_name(f".{target.stem}.{os.getpid()}-{secrets.token_hex(6)}.tmp"
                            f"{target.suffix}")
     try:
-        with tf_errors(str(target), OutputError):
-            if not layer.Export(os.fspath(tmp)):
-                raise OutputError(f"@{target}@: USD could not write the layer")
+        try:
+            with tf_errors(str(target), OutputError):
+                if not layer.Export(os.fspath(tmp)):
+                    raise OutputError(f"@{target}@: USD could not write the layer")
+        except OutputError as exc:
+            if "No space left on device" in str(exc):  # say so, not pxr's error per array
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+                raise OutputError(f"@{target}@: no space left on device "
+                                  f"({_free_space(target.parent)})") from None
+            raise
         os.replace(tmp, target)
     except OSError as exc:
         raise OutputError(f"@{target}@: {exc.strerror or exc}") from None
@@ -233,6 +250,13 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         with tf_errors(str(target), OutputError):
             existing.Reload(True)
     return target
+
+
+def _free_space(folder: Path) -> str:
+    try:
+        return f"{shutil.disk_usage(folder).free / 2**20:.0f} MB free in {folder}"
+    except OSError:
+        return f"in {folder}"
 
 
 def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:

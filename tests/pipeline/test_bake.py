@@ -510,3 +510,40 @@ def test_the_fork_servers_preload_starts_no_pxr_threads():
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True, env=env).stdout.split()
     assert int(out[0]) <= 2 and out[1] == "False"
+
+
+def test_a_full_disk_is_one_short_line_and_leaves_nothing(small_shot_inputs, tmp_path,
+                                                          monkeypatch, capsys):
+    """pxr reports a full disk once per array it could not write; the bake says it once, with
+    the free space, exits 2, and leaves neither a temporary file nor an empty chunk folder."""
+    from pxr import Sdf, Tf
+
+    from pipeline.cli import main
+
+    head, anim = small_shot_inputs
+
+    def full(self, path, *a, **k):               # crate's writer: one error per array
+        open(path, "wb").write(b"partial")
+        raise Tf.ErrorException("".join(
+            f"\n\tError in 'w' at line {i} in file crateFile.cpp : 'Error occurred writing "
+            "file: No space left on device'" for i in range(50)))
+
+    monkeypatch.setattr(Sdf.Layer, "Export", full)
+    out = tmp_path / "out" / "s.usd"
+    out.parent.mkdir()
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--chunk", "3", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and len(err) < 300, err
+    assert "no space left on device" in err and "MB free in" in err
+    assert list(out.parent.iterdir()) == []       # no chunk folder, no temporary file
+
+
+def test_usd_errors_are_said_once_each():
+    from pxr import Tf
+
+    from lw_usd.usd.stage_io import tf_message
+
+    text = ("\n\tError in 'f' at line 1 in file x.cpp : 'a'" * 5
+            + "\n\tError in 'f' at line 2 in file x.cpp : 'b'"
+            + "".join(f"\n\tError in 'f' at line 3 in file x.cpp : 'e{i}'" for i in range(4)))
+    assert tf_message(Tf.ErrorException(text)) == "a; b; e0 (and 3 more USD error(s))"
