@@ -85,28 +85,41 @@ def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[P
 
 
 class Progress:
-    """Progress on stderr: done/total, rate, ETA; silent when ``quiet``."""
+    """Progress on stderr: done/total, rate, ETA; silent when ``quiet``.
+
+    On a terminal one line is redrawn twice a second; into a file or a pipe (a farm's log)
+    a whole line is written every :attr:`LOG_EVERY` seconds and at the end, so a log reads as
+    lines rather than one line of carriage returns."""
+
+    LOG_EVERY = 10.0
 
     def __init__(self, total: int, unit: str = "frames", *, quiet: bool = False,
                  label: str = "") -> None:
         self.total, self.unit, self.quiet, self.label = total, unit, quiet, label
         self.start = time.perf_counter()
         self.done = 0
-        self._last = 0.0
+        self._last = self.start
+        try:
+            self._tty = sys.stderr.isatty()
+        except (AttributeError, ValueError):      # replaced or closed stderr
+            self._tty = False
 
     def update(self, n: int = 1) -> None:
         self.done += n
         now = time.perf_counter()
-        if self.quiet or (now - self._last < 0.5 and self.done < self.total):
+        every = 0.5 if self._tty else self.LOG_EVERY
+        if self.quiet or (now - self._last < every and self.done < self.total):
             return
         self._last = now
         el = now - self.start
         rate = self.done / el if el > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else 0.0
-        sys.stderr.write(f"\r{self.label}{self.done}/{self.total} {self.unit}  "
-                         f"{rate:,.1f} {self.unit}/s  ETA {eta:,.0f} s   ")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
+        line = (f"{self.label}{self.done}/{self.total} {self.unit}  "
+                f"{rate:,.1f} {self.unit}/s  ETA {eta:,.0f} s")
+        if self._tty:
+            sys.stderr.write(f"\r{line}   " + ("\n" if self.done >= self.total else ""))
+        else:
+            sys.stderr.write(line + "\n")
         sys.stderr.flush()
 
 
