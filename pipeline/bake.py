@@ -124,7 +124,7 @@ def _compose(head: str, anims):
 _JOB_CACHE: dict = {}
 _EVALUATORS: dict = {}        # (head digest, form, samples) -> HeadEvaluator, most recent last
 _MAX_EVALUATORS = 2
-_MAX_CACHED_FILES = 8         # evaluators kept on disk (~20 MB each for the default head)
+_MAX_CACHED_FILES = 8         # evaluators kept on disk (~25 MB each for the default head)
 
 
 def _evaluator(head, form: str, samples: int | None):
