@@ -166,10 +166,13 @@ def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypat
 
 
 def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
-    """A process that loads its evaluator never imports scipy (~0.13 s of a cold bake), and
-    bakes the bytes of the process that built it, alone or with a pool."""
+    """A process that loads its evaluator never imports scipy (~0.13 s of a cold bake; where
+    the compiled kernels are built, else the numpy path's products are scipy's), and bakes the
+    bytes of the process that built it, alone or with a pool."""
     import subprocess
     import sys
+
+    from lw_usd.hbspline import hierarchy
 
     head, anim = small_shot_inputs
     env = dict(os.environ, LW_CACHE_DIR=str(tmp_path / "cache"))
@@ -186,7 +189,7 @@ def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
     assert _files(tmp_path / "cache")
     for out, extra in (("loaded.usd", ()), ("pool.usd", ("--workers", "2"))):
         r = run(out, *extra)
-        assert r.returncode == 0, (out, r.returncode, r.stderr)
+        assert r.returncode == (0 if hierarchy._kernels is not None else 3), (out, r.stderr)
         built = bake.chunk_folder(tmp_path / "built.usd")
         for f in sorted(built.iterdir()):
             assert (bake.chunk_folder(tmp_path / out) / f.name).read_bytes() == f.read_bytes()

@@ -81,9 +81,11 @@ def test_dumps_carries_csr_matrices_as_csr_and_leaves_the_rest():
 
 
 def test_a_loaded_evaluator_needs_no_scipy(tmp_path):
-    """An evaluator pickled by csr.dump bakes in a process that never imports scipy, and
-    gives the bits of the one it was pickled from."""
+    """An evaluator pickled by csr.dump bakes in a process that never imports scipy (where
+    the compiled kernels are built: the numpy path's products are scipy's), and gives the bits
+    of the one it was pickled from."""
     from lw_usd.face.evaluate import make_head_evaluator
+    from lw_usd.hbspline import hierarchy
 
     ev = make_head_evaluator(make_small_head(samples_per_patch=3))
     m = len(ev.muscle_names)
@@ -101,7 +103,7 @@ def test_a_loaded_evaluator_needs_no_scipy(tmp_path):
         "b2 = ev.evaluate(i['acts'][:, ::-1].copy(), i['jaw'], i['neck'], i['gaze'])\n"
         f"np.savez({str(tmp_path / 'out.npz')!r}, p=b.points, n=b.normals, e=b.extent)\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
-        "assert not bad, bad\n")
+        f"assert {hierarchy._kernels is None} or not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
     got = np.load(tmp_path / "out.npz")
     assert _same(got["p"], want.points) and _same(got["n"], want.normals)
