@@ -175,7 +175,11 @@ def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
     from lw_usd.hbspline import hierarchy
 
     head, anim = small_shot_inputs
-    env = dict(os.environ, LW_CACHE_DIR=str(tmp_path / "cache"))
+    import lw_usd
+
+    root = str(Path(lw_usd.__file__).resolve().parents[1])   # the package this process runs
+    env = dict(os.environ, LW_CACHE_DIR=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
     code = ("import sys; from pipeline.cli import main\n"
             "assert main(sys.argv[1:]) == 0\n"
             "sys.exit(3 if 'scipy.sparse' in sys.modules else 0)\n")
@@ -183,7 +187,7 @@ def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
     def run(out, *extra):
         return subprocess.run([sys.executable, "-c", code, "bake", str(head), str(anim), "-o",
                                str(tmp_path / out), "--quiet", "--chunk", "3", *extra],
-                              env=env, capture_output=True, text=True)
+                              env=env, capture_output=True, text=True, cwd=tmp_path)
 
     assert run("built.usd").returncode == 3               # built: scipy made its operators
     assert _files(tmp_path / "cache")

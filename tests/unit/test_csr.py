@@ -29,6 +29,19 @@ def _matrix(seed=0, shape=(40, 30), density=0.2) -> sp.csr_matrix:
     return m
 
 
+def _same_package(folder) -> dict:
+    """``subprocess.run`` arguments importing the lw_usd this process imports (``python -c``
+    in a checkout would import its source tree, which a non-editable install leaves without
+    the compiled kernels)."""
+    import os
+
+    import lw_usd
+
+    root = str(Path(lw_usd.__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    return {"cwd": folder, "env": dict(os.environ, PYTHONPATH=path)}
+
+
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
@@ -104,7 +117,8 @@ def test_a_loaded_evaluator_needs_no_scipy(tmp_path):
         f"np.savez({str(tmp_path / 'out.npz')!r}, p=b.points, n=b.normals, e=b.extent)\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
         f"assert {hierarchy._kernels is None} or not bad, bad\n")
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                   **_same_package(tmp_path))
     got = np.load(tmp_path / "out.npz")
     assert _same(got["p"], want.points) and _same(got["n"], want.normals)
     assert _same(got["e"], want.extent)
