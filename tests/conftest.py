@@ -20,3 +20,17 @@ def torus_hs():
     lv, ij, vals = random_offsets(hs, (40, 120, 300, 500))
     return make_hierarchy(torus_base(), levels=5, offset_levels=lv, offset_indices=ij,
                           offset_values=vals)
+
+
+@pytest.fixture
+def package_env() -> dict:
+    """The environment of a ``python -c`` subprocess that imports the lw_usd this process
+    imports (run it with ``cwd`` outside the checkout: there ``python -c`` would import the
+    source tree, which a non-editable install leaves without the compiled kernels)."""
+    from pathlib import Path
+
+    import lw_usd
+
+    root = str(Path(lw_usd.__file__).resolve().parents[1])
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (root, os.environ.get("PYTHONPATH")) if p))

@@ -165,7 +165,7 @@ def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypat
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
 
 
-def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
+def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path, package_env):
     """A process that loads its evaluator never imports scipy (~0.13 s of a cold bake; where
     the compiled kernels are built, else the numpy path's products are scipy's), and bakes the
     bytes of the process that built it, alone or with a pool."""
@@ -175,11 +175,7 @@ def test_a_bake_from_the_cache_imports_no_scipy(small_shot_inputs, tmp_path):
     from lw_usd.hbspline import hierarchy
 
     head, anim = small_shot_inputs
-    import lw_usd
-
-    root = str(Path(lw_usd.__file__).resolve().parents[1])   # the package this process runs
-    env = dict(os.environ, LW_CACHE_DIR=str(tmp_path / "cache"),
-               PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    env = dict(package_env, LW_CACHE_DIR=str(tmp_path / "cache"))
     code = ("import sys; from pipeline.cli import main\n"
             "assert main(sys.argv[1:]) == 0\n"
             "sys.exit(3 if 'scipy.sparse' in sys.modules else 0)\n")

@@ -29,19 +29,6 @@ def _matrix(seed=0, shape=(40, 30), density=0.2) -> sp.csr_matrix:
     return m
 
 
-def _same_package(folder) -> dict:
-    """``subprocess.run`` arguments importing the lw_usd this process imports (``python -c``
-    in a checkout would import its source tree, which a non-editable install leaves without
-    the compiled kernels)."""
-    import os
-
-    import lw_usd
-
-    root = str(Path(lw_usd.__file__).resolve().parents[1])
-    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    return {"cwd": folder, "env": dict(os.environ, PYTHONPATH=path)}
-
-
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
@@ -93,7 +80,7 @@ def test_dumps_carries_csr_matrices_as_csr_and_leaves_the_rest():
     assert isinstance(again, Csr) and _same(again.toarray(), m.toarray())
 
 
-def test_a_loaded_evaluator_needs_no_scipy(tmp_path):
+def test_a_loaded_evaluator_needs_no_scipy(tmp_path, package_env):
     """An evaluator pickled by csr.dump bakes in a process that never imports scipy (where
     the compiled kernels are built: the numpy path's products are scipy's), and gives the bits
     of the one it was pickled from."""
@@ -118,7 +105,7 @@ def test_a_loaded_evaluator_needs_no_scipy(tmp_path):
         "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
         f"assert {hierarchy._kernels is None} or not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                   **_same_package(tmp_path))
+                   cwd=tmp_path, env=package_env)
     got = np.load(tmp_path / "out.npz")
     assert _same(got["p"], want.points) and _same(got["n"], want.normals)
     assert _same(got["e"], want.extent)
