@@ -28,6 +28,7 @@ from pipeline.common import (
     check_samples,
     keep_freed_memory,
     make_parser,
+    output_lock,
     print_json,
 )
 
@@ -576,6 +577,13 @@ def run_bake(args) -> dict:
     check_samples(args.samples)
     inputs = [args.head, *args.anims]
     out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
+    with output_lock(out):
+        return _run_bake(args, out, inputs, t0)
+
+
+def _run_bake(args, out: Path, inputs, t0: float) -> dict:
+    from lw_usd.errors import UsageError
+
     stage = _compose(args.head, args.anims)
     from lw_usd.usd.shot_io import animation_range
 

@@ -9,13 +9,13 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "atomic_path", "check_output", "Progress", "print_json",
-           "keep_freed_memory", "cache_dir"]
+__all__ = ["make_parser", "atomic_path", "check_output", "output_lock", "Progress",
+           "print_json", "keep_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -82,6 +82,72 @@ def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[P
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _lock(fd: int) -> bool:
+    """Take an exclusive lock on the open file ``fd`` without waiting; False if another
+    process holds it (where no file locks exist, always True)."""
+    try:
+        import fcntl
+    except ImportError:                               # Windows
+        try:
+            import msvcrt
+        except ImportError:  # pragma: no cover - neither: no locking
+            return True
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            return False
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+@contextmanager
+def output_lock(out: str | os.PathLike, tool: str = "lw bake") -> Iterator[None]:
+    """Hold ``.NAME.lock`` beside the output ``out`` while writing it: a second process
+    writing the same output (a farm job submitted twice, a rerun while the first still
+    runs) stops at once with :class:`OutputError` naming the holder, instead of mixing its
+    files with the first one's. The lock is the kernel's (``flock``), so a killed holder
+    holds nothing; the file is removed when released."""
+    import socket
+
+    out = Path(out)
+    path = out.with_name(f".{out.name}.lock")
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError(f"@{out}@: cannot create the lock file {path.name} "
+                              f"({exc.strerror or exc})") from None
+        if not _lock(fd):
+            try:
+                holder = os.read(fd, 200).decode("utf-8", "replace").split()
+            except OSError:
+                holder = []
+            os.close(fd)
+            who = f" (pid {holder[0]} on {holder[1]})" if len(holder) >= 2 else ""
+            raise OutputError(f"@{out}@: another {tool}{who} is writing it; wait for it to "
+                              f"finish, or write to another file")
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(path))
+        except FileNotFoundError:                 # the holder before us removed it
+            same = False
+        if same:
+            break
+        os.close(fd)                              # locked a file no longer there: again
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+        yield
+    finally:
+        if sys.platform != "win32":               # (Windows cannot remove an open file)
+            with suppress(FileNotFoundError):
+                path.unlink()
+        os.close(fd)                              # releases the lock
 
 
 class Progress:

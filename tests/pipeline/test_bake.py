@@ -547,3 +547,41 @@ def test_usd_errors_are_said_once_each():
             + "\n\tError in 'f' at line 2 in file x.cpp : 'b'"
             + "".join(f"\n\tError in 'f' at line 3 in file x.cpp : 'e{i}'" for i in range(4)))
     assert tf_message(Tf.ErrorException(text)) == "a; b; e0 (and 3 more USD error(s))"
+
+
+def test_a_second_bake_of_the_same_shot_stops_at_once(small_shot_inputs, tmp_path, capsys,
+                                                      package_env):
+    """While one process writes a shot, another `lw bake` of it exits 2 naming the holder and
+    touches nothing; a killed holder holds nothing; the lock file goes with its holder."""
+    import signal
+    import subprocess
+    import sys
+
+    from pipeline import bake
+    from pipeline.cli import main
+    from pipeline.common import output_lock
+
+    head, anim = small_shot_inputs
+    out = tmp_path / "s.usd"
+    argv = ["bake", str(head), str(anim), "-o", str(out), "--chunk", "3", "--quiet"]
+    with output_lock(out):
+        assert (tmp_path / ".s.usd.lock").exists()
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "another lw bake" in err and f"pid {os.getpid()}" in err
+        assert not out.exists() and not bake.chunk_folder(out).exists()
+    assert not (tmp_path / ".s.usd.lock").exists()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pipeline.common import output_lock\n"
+         f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True, cwd=tmp_path, env=package_env)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(argv) == 2
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(10)
+    finally:
+        holder.kill()
+    assert (tmp_path / ".s.usd.lock").exists()          # left by the killed holder, unlocked
+    assert main(argv) == 0
+    assert out.exists() and not (tmp_path / ".s.usd.lock").exists()
