@@ -34,6 +34,7 @@ __all__ = [
     "level_displacements",
     "interact",
     "plan_workspace",
+    "workspace_views",
     "calibrate_level",
     "basis_rows",
 ]
@@ -136,17 +137,36 @@ class LevelPlan:
         return self.type_i * self.bulge
 
 
+def _workspace_rows(plan: LevelPlan) -> dict[str, tuple[int, bool]]:
+    """Rows of each buffer of :func:`plan_workspace`, and whether it holds 3-vectors."""
+    e, nu, mk = len(plan.ent_vertex), len(plan.vertices), len(plan.muscles)
+    rows = {"N": (nu, True), "total": (nu, True), "largest": (nu, False),
+            "length": (nu, False), "target": (mk, True), "axis": (mk, True),
+            "ends": (2 * mk, True)}
+    rows.update({name: (e, True) for name in ("pull", "normal", "out")})
+    rows.update({name: (e, False) for name in ("s1", "s2", "s3", "s4")})
+    return rows
+
+
 def plan_workspace(plan: LevelPlan, nf: int) -> dict[str, np.ndarray]:
     """Preallocated buffers for :func:`level_displacements` over ``nf`` frames."""
-    e, nu, mk = len(plan.ent_vertex), len(plan.vertices), len(plan.muscles)
-    ws = {"PD": np.empty((3 * nu, nf * 3))}
-    ws.update({name: np.empty((nu, nf, 3)) for name in ("N", "total")})
-    ws.update({name: np.empty((nu, nf)) for name in ("largest", "length")})
-    ws.update({name: np.empty((mk, nf, 3)) for name in ("target", "axis")})
-    ws["ends"] = np.empty((2 * mk, nf, 3))
-    ws.update({name: np.empty((e, nf, 3)) for name in ("pull", "normal", "out")})
-    ws.update({name: np.empty((e, nf)) for name in ("s1", "s2", "s3", "s4")})
+    ws = {"PD": np.empty((3 * len(plan.vertices), nf * 3))}
+    for name, (rows, vec) in _workspace_rows(plan).items():
+        ws[name] = np.empty((rows, nf, 3) if vec else (rows, nf))
     return ws
+
+
+def workspace_views(ws: dict[str, np.ndarray], plan: LevelPlan) -> dict[str, np.ndarray]:
+    """The buffers of a subset ``plan`` (:func:`subset_plan`) as the leading rows of its full
+    plan's workspace ``ws`` (same number of frames): however many sets of active muscles a
+    take goes through, a level keeps one workspace, touched once."""
+    out = {"PD": ws["PD"][: 3 * len(plan.vertices)]}
+    for name, (rows, _) in _workspace_rows(plan).items():
+        if rows > len(ws[name]):
+            raise MuscleError(f"workspace_views: {name} needs {rows} rows, the workspace "
+                              f"has {len(ws[name])}")
+        out[name] = ws[name][:rows]
+    return out
 
 
 def interact(d: np.ndarray, starts: np.ndarray, ws: dict[str, np.ndarray]) -> np.ndarray:

@@ -55,6 +55,7 @@ from lw_usd.muscles.contract import (
     level_displacements,
     plan_workspace,
     subset_plan,
+    workspace_views,
 )
 from lw_usd.muscles.fields import MuscleField, make_field
 from lw_usd.muscles.model import Muscle
@@ -423,7 +424,7 @@ class MuscleRig:
             if len(subs) >= _MAX_SUBPLANS:
                 for c in subs:
                     del ws[c]
-            pws = ws[tag] = plan_workspace(sub, nf)
+            pws = ws[tag] = workspace_views(ws[("plan", k)], sub)
         return sub, pws
 
     def _apply_muscles(self, k: int, xs, act: np.ndarray, ws: dict | None) -> None:

@@ -18,8 +18,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "usd"))
 
 from usd_fixtures import make_small_head  # noqa: E402
 
+from lw_usd.errors import MuscleError  # noqa: E402
 from lw_usd.face.evaluate import make_head_evaluator  # noqa: E402
-from lw_usd.muscles.contract import level_displacements, plan_workspace, subset_plan  # noqa: E402
+from lw_usd.muscles.contract import (  # noqa: E402
+    level_displacements,
+    plan_workspace,
+    subset_plan,
+    workspace_views,
+)
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +82,16 @@ def test_inactive_muscles_are_left_out_exactly(evaluator):
         mine = keep[plan.ent_muscle]
         assert np.array_equal(part, full[mine])
         assert not np.any(full[~mine])
+        # the subset's buffers may be the leading rows of the full plan's (what a bake does)
+        shared = plan_workspace(plan, 4)
+        views = workspace_views(shared, sub)
+        again = level_displacements(sub, xs, a[keep], rig.gains[sub.muscles],
+                                    rig.bulge_gains[sub.muscles], views, 4)
+        assert np.array_equal(again, part)
+        assert all(np.shares_memory(views[k], shared[k]) for k in views)
+        short = dict(shared, pull=shared["pull"][:-1])
+        with pytest.raises(MuscleError, match="pull"):        # too small a workspace: refused
+            workspace_views(short, plan)
 
 
 def test_evaluator_pickles_without_its_workspaces(evaluator):
