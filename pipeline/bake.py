@@ -30,6 +30,7 @@ from pipeline.common import (
     make_parser,
     output_lock,
     print_json,
+    release_freed_memory,
 )
 
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
@@ -256,6 +257,7 @@ def _job(spec: BakeSpec, stage=None, head=None):
         anim = read_animation(stage, None, frames)
         ev = _evaluator(head, spec.form, spec.samples)
         acts = ev.activation_matrix(anim["muscles"], len(frames))
+        anim = {k: anim[k] for k in ("jaw", "neck", "gaze")}   # the muscles' curves: acts
         job = (ev, frames, acts, anim)
         _install_job(spec.key, job)
     return job
@@ -621,7 +623,9 @@ class _Composed:
 
     def job(self, spec: BakeSpec):
         job = _job(spec, self.stage, self.head)
-        self.stage = None
+        if self.stage is not None:
+            self.stage = None
+            release_freed_memory()    # what parsing a long take left free in the heap
         return job
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from lw_usd.errors import OutputError, UsageError
 
 __all__ = ["make_parser", "atomic_path", "check_output", "output_lock", "Progress",
-           "print_json", "keep_freed_memory", "cache_dir"]
+           "print_json", "keep_freed_memory", "release_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -230,6 +230,25 @@ def keep_freed_memory() -> bool:
                 bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     _KEPT.append(ok)
     return ok
+
+
+def release_freed_memory() -> None:
+    """Hand the free pages inside the heap back to the kernel (glibc's ``malloc_trim``; a
+    no-op elsewhere). Called once the inputs' composed stage is dropped: parsing a long take's
+    layer leaves tens of MB free in holes among live allocations that the bake's arrays do not
+    fit in, which :func:`keep_freed_memory` would otherwise keep resident for the whole bake
+    (10,000 frames: peak 5 MB lower)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import ctypes.util
+
+    try:
+        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):          # not glibc
+        return
+    trim.argtypes = (ctypes.c_size_t,)
+    trim(0)
 
 
 _CACHE_OFF = ("", "0", "off", "no", "none", "false")
