@@ -120,8 +120,8 @@ def output_lock(out: str | os.PathLike, tool: str = "lw bake") -> Iterator[None]
     while True:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise OutputError(f"@{out}@: cannot create the lock file {path.name} "
+        except OSError as exc:               # e.g. a folder this user cannot write in
+            raise OutputError(f"@{out}@: cannot write in {path.parent} "
                               f"({exc.strerror or exc})") from None
         if not _lock(fd):
             try:

@@ -585,3 +585,25 @@ def test_a_second_bake_of_the_same_shot_stops_at_once(small_shot_inputs, tmp_pat
     assert (tmp_path / ".s.usd.lock").exists()          # left by the killed holder, unlocked
     assert main(argv) == 0
     assert out.exists() and not (tmp_path / ".s.usd.lock").exists()
+
+
+def test_a_folder_that_cannot_be_written_is_one_line(small_shot_inputs, tmp_path, monkeypatch,
+                                                     capsys):
+    from pipeline import common
+    from pipeline.cli import main
+
+    head, anim = small_shot_inputs
+    real_open = os.open
+
+    def denied(path, *a, **k):
+        if str(path).endswith(".lock"):
+            raise PermissionError(13, "Permission denied")
+        return real_open(path, *a, **k)
+
+    monkeypatch.setattr(common.os, "open", denied)
+    out = tmp_path / "s.usd"
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"cannot write in {tmp_path} (Permission denied)"), err
+    assert len(err.splitlines()) == 1 and not out.exists()
+
