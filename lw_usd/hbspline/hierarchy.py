@@ -640,19 +640,30 @@ def _refine_level(ops: LevelOperators, plan: dict, x: np.ndarray, nf: int, dt: n
     return y
 
 
+def sized_buffers(cache: dict, key: tuple, make, sizes: int = 2):
+    """``cache[key]``, made by ``make()`` the first time; ``key`` is ``(kind, thread, ...,
+    size)`` and a thread keeps ``sizes`` sizes of a kind (a bake alternates between its block
+    and a shorter last one), so the oldest other sizes are dropped first."""
+    got = cache.get(key)
+    if got is None:
+        mine = [k for k in list(cache) if k[:-1] == key[:-1]]
+        for k in mine[: max(0, len(mine) - (sizes - 1))]:
+            cache.pop(k, None)
+        got = cache[key] = make()
+    return got
+
+
 def _batch_workspace(ops: LevelOperators, plan: dict, dt: np.dtype, nf: int) -> dict:
     """Per-thread scratch arrays of the batched step of one level for ``nf`` frames (a few
     batch sizes are kept per thread: a bake alternates between its block and a last one)."""
     key = ("bws", threading.get_ident(), plan["k"], dt.str, nf)
-    ws = ops._cache.get(key)
-    if ws is None:
-        mine = [c for c in list(ops._cache) if c[0] == "bws" and c[1:4] == key[1:4]]
-        for c in mine[: max(0, len(mine) - 3)]:
-            ops._cache.pop(c, None)
+    if key not in ops._cache:
         owners = list(dict.fromkeys(c[1] for c in ops._cache if c[0] == "bws"))
         if key[1] not in owners and len(owners) >= _MAX_WORKSPACES:
             for c in [c for c in list(ops._cache) if c[0] == "bws" and c[1] == owners[0]]:
                 ops._cache.pop(c, None)
+
+    def make() -> dict:
         m = len(plan["act"])
         p = m * nf
         ws = {name: np.empty(shape, dt) for name, shape in (
@@ -660,8 +671,9 @@ def _batch_workspace(ops: LevelOperators, plan: dict, dt: np.dtype, nf: int) -> 
             ("sd", (2 * m, nf * 3)), ("half", (plan["refine_v"].shape[0], nf * 3)))}
         if m:
             ws["o"] = np.ascontiguousarray(np.repeat(plan["offsets"], nf, axis=1))
-        ops._cache[key] = ws
-    return ws
+        return ws
+
+    return sized_buffers(ops._cache, key, make, sizes=4)
 
 
 def _refine_periodic(x: np.ndarray, plan: dict, ws: dict, y: np.ndarray) -> None:

@@ -21,7 +21,12 @@ import numpy as np
 
 from lw_usd.errors import SurfaceError
 from lw_usd.hbspline.basis import UniformBasis
-from lw_usd.hbspline.hierarchy import HierarchicalSurface, _kernels, spmm  # _kernels: or None
+from lw_usd.hbspline.hierarchy import (  # _kernels: or None
+    HierarchicalSurface,
+    _kernels,
+    sized_buffers,
+    spmm,
+)
 
 if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
     import scipy.sparse as sp
@@ -344,7 +349,7 @@ class Tessellation:
         npu, npv = self._padded_net_shape
         b = f1 - f0
         row = self.shape[1] * 3 * b
-        work = _sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
+        work = sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
             npv * 3 * b + (2 * npu + 6) * row, np.float32))
         progs = self._cache.get(("kprog",))
         if progs is None:
@@ -356,7 +361,7 @@ class Tessellation:
 
     def _stencil_workspace(self, dt: np.dtype, b: int) -> dict:
         """Per-thread buffers and operation lists of :meth:`_stencil_batch` for ``b`` frames."""
-        return _sized_buffers(self._cache, ("sws", threading.get_ident(), dt.str, b),
+        return sized_buffers(self._cache, ("sws", threading.get_ident(), dt.str, b),
                               lambda: self._make_stencil_workspace(dt, b))
 
     def _make_stencil_workspace(self, dt: np.dtype, b: int) -> dict:
@@ -405,7 +410,7 @@ class Tessellation:
         nu, nv = self.net_shape
         nvs = self.shape[1]
         n = self.n_points
-        return _sized_buffers(self._cache, ("bws", threading.get_ident(), dt.str, nf), lambda: {
+        return sized_buffers(self._cache, ("bws", threading.get_ident(), dt.str, nf), lambda: {
             "x": np.empty((3, nu * nv, nf), dt), "a": np.empty((3, nu * nvs, nf), dt),
             "d": np.empty((3, nu * nvs, nf), dt), "p": np.empty((3, n, nf), dt),
             "su": np.empty((3, n, nf), dt), "sv": np.empty((3, n, nf), dt),
@@ -449,19 +454,6 @@ class Tessellation:
             if not np.shares_memory(v, o):
                 o[...] = v.reshape(o.shape)
         return tuple(out[: 2 if normals else 1])
-
-
-def _sized_buffers(cache: dict, key: tuple, make):
-    """``cache[key]``, made by ``make()`` the first time; ``key`` is ``(kind, thread, ...,
-    size)`` and a thread keeps two sizes of a kind (a bake alternates between its block and a
-    shorter last one), so the oldest other size is dropped first."""
-    got = cache.get(key)
-    if got is None:
-        mine = [k for k in list(cache) if k[:-1] == key[:-1]]
-        for k in mine[: max(0, len(mine) - 1)]:
-            cache.pop(k, None)
-        got = cache[key] = make()
-    return got
 
 
 _SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache

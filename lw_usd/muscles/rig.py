@@ -45,6 +45,7 @@ import numpy as np
 from lw_usd import errors
 from lw_usd.errors import MuscleError, SurfaceError
 from lw_usd.hbspline import HierarchicalSurface, LevelOperators, make_operators, refine_level
+from lw_usd.hbspline.hierarchy import sized_buffers
 from lw_usd.muscles.bones import Bones
 from lw_usd.muscles.contract import (
     LevelPlan,
@@ -341,17 +342,17 @@ class MuscleRig:
         key = (threading.get_ident(), nf)
         ws = self._cache.get(key)
         if ws is None:
-            hs = self.surface
-            ws = {"X": [np.empty((hs.grid_shape(k)[0] * hs.grid_shape(k)[1], nf * 3))
-                        for k in range(hs.levels)]}
-            for p in self._plans:
-                if p is not None:
-                    ws[("plan", p.level)] = plan_workspace(p, nf)
             with _CACHE_LOCK:
-                mine = [c for c in self._cache if isinstance(c[0], int) and c[0] == key[0]]
-                for old in mine[: max(0, len(mine) - 1)]:
-                    del self._cache[old]
-                self._cache[key] = ws
+                ws = sized_buffers(self._cache, key, lambda: self._make_workspace(nf))
+        return ws
+
+    def _make_workspace(self, nf: int) -> dict:
+        hs = self.surface
+        ws = {"X": [np.empty((hs.grid_shape(k)[0] * hs.grid_shape(k)[1], nf * 3))
+                    for k in range(hs.levels)]}
+        for p in self._plans:
+            if p is not None:
+                ws[("plan", p.level)] = plan_workspace(p, nf)
         return ws
 
     def _push(self, base: np.ndarray, act: np.ndarray,
