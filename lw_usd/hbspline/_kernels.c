@@ -4,7 +4,7 @@
  * doubly periodic surface, given point-major float64 nets (the muscle rig's layout) and the
  * four stencil programs of the tessellation (v basis, v derivative, u basis, u derivative).
  * It performs, element by element, exactly the float32 operations of the numpy path
- * (Tessellation._stencil_batch and _normal_scale) in the same order, so both give the same
+ * (Tessellation._stencil_batch and normal_scale) in the same order, so both give the same
  * bits: build with floating-point contraction off (no fused multiply-add) and without
  * fast-math. What it saves is memory traffic: the numpy path makes a dozen whole-array passes
  * per frame; here each net row is smoothed along v once and each output point is computed
@@ -13,7 +13,7 @@
  * A program is (period, step, pad0, n_samples, starts int32[period + 1], code int32[3 * m],
  * coef float32[m]): sample j = q * period + r runs the instructions starts[r] .. starts[r+1]-1,
  * each (op, a, b) with a and b indexing the padded CV axis at q * step + a (minus pad0, wrapped
- * onto the net). The ops are those of tessellate._stencil_program.
+ * onto the net). The ops are those of stencil.stencil_program.
  *
  * Licensed under the Apache License, Version 2.0.
  */
@@ -203,7 +203,7 @@ static void surface_block(const Block *g)
             run_program(&pd, A + (Py_ssize_t)qu * u1->step * row_len, (int)row_len, SU);
             run_program(&pu, D + (Py_ssize_t)q * u0->step * row_len, (int)row_len, SV);
             const Py_ssize_t m3 = row_len / 3;
-            for (Py_ssize_t m = 0; m < m3; m++) {      /* _normal_scale, operation by operation */
+            for (Py_ssize_t m = 0; m < m3; m++) {      /* normal_scale, operation by operation */
                 const float *a = SU + 3 * m, *d = SV + 3 * m;
                 float t, s, n0, n1, n2;
                 n0 = a[1] * d[2]; t = a[2] * d[1]; n0 = n0 - t;

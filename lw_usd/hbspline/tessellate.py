@@ -11,7 +11,6 @@ available, so a re-evaluation is one sparse product per array.
 
 from __future__ import annotations
 
-import math
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -26,6 +25,14 @@ from lw_usd.hbspline.hierarchy import (  # _kernels: or None
     _kernels,
     sized_buffers,
     spmm,
+)
+from lw_usd.hbspline.stencil import (
+    Stencil,
+    kernel_program,
+    make_stencil,
+    normal_scale,
+    run_ops,
+    stencil_ops,
 )
 
 if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
@@ -196,7 +203,7 @@ class Tessellation:
         nus, nvs = self.shape
         xp, z0, zi = ws["xp"], ws["z0"], ws["zi"]
         np.take(src, gather, out=xp.reshape(-1), mode="clip")
-        _run_ops(ws["v0"])
+        run_ops(ws["v0"])
         for c in range(3):
             zi[..., c] = z0[c]
         direct = out_p.dtype == np.dtype(dtype) and out_p.flags.c_contiguous
@@ -208,10 +215,10 @@ class Tessellation:
             out_p.reshape(nus, nvs, 3)[...] = target
         if not normals:
             return
-        _run_ops(ws["v1"])
-        _run_ops(ws["su"])
-        _run_ops(ws["sv"])
-        _normal_scale(ws["pu"], ws["pv"], ws["n"], ws["t"], ws["s"], out_n.reshape(nus, nvs, 3))
+        run_ops(ws["v1"])
+        run_ops(ws["su"])
+        run_ops(ws["sv"])
+        normal_scale(ws["pu"], ws["pv"], ws["n"], ws["t"], ws["s"], out_n.reshape(nus, nvs, 3))
 
     def evaluate_point_major(self, x: np.ndarray, nf: int, out: tuple[np.ndarray, ...], *,
                              dtype=np.float32, extent: np.ndarray | None = None
@@ -224,7 +231,7 @@ class Tessellation:
         given, ``(nf, 2, 3)``, receives each frame's bounds of the points (min, max).
 
         Where both directions are periodic (a head), the 1-D bases are stencils
-        (:class:`_Stencil`): a couple of frames at a time are copied component-major into a
+        (:class:`Stencil`): a couple of frames at a time are copied component-major into a
         net padded with its wrapped rows and columns, and every product is a few whole-array
         operations on shifted slices of it, all in cache (see :meth:`_stencil_batch`).
         Otherwise, all frames at once, one coordinate at a time: each coordinate of the nets is
@@ -273,19 +280,19 @@ class Tessellation:
             spmm(ops["u1"], a[c], su[c])
             spmm(ops["u0"], d[c], sv[c])
         nn, s = ws["n"], ws["s"]
-        _normal_scale(su, sv, nn, ws["t"], s)
+        normal_scale(su, sv, nn, ws["t"], s)
         for c in range(3):
             nn[c] *= s
             _coordinate_into(nn[c], out[1], c)
         return out
 
     @cached_property
-    def _stencils(self) -> tuple[_Stencil, _Stencil] | None:
+    def _stencils(self) -> tuple[Stencil, Stencil] | None:
         """The u and v bases as stencils, or None unless both directions are periodic."""
         if not all(self._periodic):
             return None
-        su = _make_stencil(self._bu[0].toarray(), self._bu[1].toarray())
-        sv = _make_stencil(np.asarray(self._bv[0]), np.asarray(self._bv[1]))
+        su = make_stencil(self._bu[0].toarray(), self._bu[1].toarray())
+        sv = make_stencil(np.asarray(self._bv[0]), np.asarray(self._bv[1]))
         return None if su is None or sv is None else (su, sv)
 
     @property
@@ -320,9 +327,9 @@ class Tessellation:
         rows[..., pv0 + nv:] = rows[..., pv0:pv0 + pv1]
         xp[:, :, :pu0] = xp[:, :, nu:nu + pu0]
         xp[:, :, pu0 + nu:] = xp[:, :, pu0:pu0 + pu1]
-        _run_ops(ws["v0"])
+        run_ops(ws["v0"])
         p = ws["p"]
-        _run_ops(ws["u0"])
+        run_ops(ws["u0"])
         k = dt.type(su.scale[0] * sv.scale[0])
         po = out[0][f0:f1].reshape(b, nus, nvs, 3)
         for c in range(3):
@@ -333,10 +340,10 @@ class Tessellation:
                 extent[f0:f1, 1, c] = flat.max(axis=1) * k
         if len(out) < 2:
             return
-        _run_ops(ws["v1"])
-        _run_ops(ws["u1"])
-        _run_ops(ws["du"])
-        _normal_scale(ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"],
+        run_ops(ws["v1"])
+        run_ops(ws["u1"])
+        run_ops(ws["du"])
+        normal_scale(ws["su"], ws["sv"], ws["n"], ws["t"], ws["s"],
                       out[1][f0:f1].reshape(b, nus, nvs, 3))
 
     def _kernel_batch(self, x: np.ndarray, nf: int, f0: int, f1: int,
@@ -354,7 +361,7 @@ class Tessellation:
         progs = self._cache.get(("kprog",))
         if progs is None:
             progs = self._cache[("kprog",)] = tuple(
-                _kernel_program(st, d) for st in (sv, su) for d in (0, 1))
+                kernel_program(st, d) for st in (sv, su) for d in (0, 1))
         k = float(np.float32(su.scale[0] * sv.scale[0]))
         _kernels.stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, *progs, k, out[0],
                                  out[1] if len(out) > 1 else None, extent, work)
@@ -374,11 +381,11 @@ class Tessellation:
         for name in ("p", "su", "sv", "n", "tu"):
             ws[name] = np.empty((3, b, nus, nvs), dt)
         ws["t"], ws["s"] = np.empty((b, nus, nvs), dt), np.empty((b, nus, nvs), dt)
-        ws["v0"] = _stencil_ops(sv, 0, ws["xp"], ws["a"], ws["ta"], -1, dt)
-        ws["v1"] = _stencil_ops(sv, 1, ws["xp"], ws["d"], ws["ta"], -1, dt)
-        ws["u0"] = _stencil_ops(su, 0, ws["a"], ws["p"], ws["tu"], -2, dt)
-        ws["u1"] = _stencil_ops(su, 1, ws["a"], ws["su"], ws["tu"], -2, dt)
-        ws["du"] = _stencil_ops(su, 0, ws["d"], ws["sv"], ws["tu"], -2, dt)
+        ws["v0"] = stencil_ops(sv, 0, ws["xp"], ws["a"], ws["ta"], -1, dt)
+        ws["v1"] = stencil_ops(sv, 1, ws["xp"], ws["d"], ws["ta"], -1, dt)
+        ws["u0"] = stencil_ops(su, 0, ws["a"], ws["p"], ws["tu"], -2, dt)
+        ws["u1"] = stencil_ops(su, 1, ws["a"], ws["su"], ws["tu"], -2, dt)
+        ws["du"] = stencil_ops(su, 0, ws["d"], ws["sv"], ws["tu"], -2, dt)
         return ws
 
     def _separable(self, dt: np.dtype) -> dict:
@@ -458,172 +465,6 @@ class Tessellation:
 
 _SUB = 2          # frames per stencil batch: its working set (~4 MB) stays in cache
 _KERNEL_SUB = 12  # frames per call of the compiled kernel (~5 MB of smoothed rows here)
-
-
-@dataclass(frozen=True)
-class _Stencil:
-    """A periodic 1-D basis (``n_s`` samples of ``n_cv`` CVs) and its derivative as stencils.
-
-    Sample ``j = q * period + r`` (phase ``r``) of derivative ``d`` is ``scale * sum(coef *
-    cv[q * step + off])`` over the taps ``(off, coef)`` of ``phases[d][r]``, ``off`` indexing
-    the CV axis padded with ``pad[0]`` wrapped CVs before it and ``pad[1]`` after. With one
-    scale for every phase it is ``scale[d]``, left for the caller to apply; otherwise each
-    phase carries its own (and ``scale[d]`` is 1). At the default density of a head the samples
-    are the finest knots: taps ``(1, 4, 1)`` (scale 1/6) and ``(-1, 1)`` (scale ``1/(2h)``).
-    """
-
-    n_s: int
-    n_cv: int
-    pad: tuple[int, int]
-    period: int
-    step: int
-    phases: tuple[tuple[tuple[tuple[tuple[int, float], ...], float | None], ...], ...]
-    scale: tuple[float, float]
-
-
-def _make_stencil(b0: np.ndarray, b1: np.ndarray) -> _Stencil | None:
-    """The stencil form of a periodic basis and its derivative (dense ``(n_s, n_cv)``), or None
-    if they are not shifts of ``period`` rows by ``step`` CVs. Weights below ``1e-12`` of a
-    row's largest are zeros and the rows of a phase may differ by that much (sample parameters
-    such as ``j / 3`` are rounded)."""
-    n_s, n_cv = b0.shape
-    g = math.gcd(n_s, n_cv)
-    period, step = n_s // g, n_cv // g
-    counts = [len(range(r, n_s, period)) for r in range(period)]
-    per_deriv, lo, hi = [], 0, 0
-    for b in (b0, b1):
-        phases, rebuilt = [], np.zeros_like(b)
-        for r in range(period):
-            cols = np.flatnonzero(np.abs(b[r]) > 1e-12 * np.abs(b[r]).max())
-            if not len(cols):
-                return None
-            centre = (r * step) // period
-            rel = (cols - centre + n_cv // 2) % n_cv - n_cv // 2
-            taps = [(int(centre + rel[i]), float(b[r, cols[i]])) for i in np.argsort(rel)]
-            q = np.arange(counts[r])
-            for off, w in taps:
-                rebuilt[r + q * period, (q * step + off) % n_cv] += w
-            lo = min(lo, taps[0][0])
-            hi = max(hi, (counts[r] - 1) * step + taps[-1][0])
-            phases.append(taps)
-        if not np.allclose(rebuilt, b, rtol=0.0, atol=1e-12 * np.abs(b).max()):
-            return None
-        per_deriv.append(phases)
-    pad = (-lo, max(0, hi - (n_cv - 1)))
-    if max(pad) > n_cv:                     # a window wider than the net: not worth it
-        return None
-    out_phases, scales = [], []
-    for phases in per_deriv:
-        sc = [min(abs(w) for _, w in taps) for taps in phases]
-        common = all(x == sc[0] for x in sc)
-        out_phases.append(tuple(
-            (tuple((off + pad[0], w / s) for off, w in taps), None if common else s)
-            for taps, s in zip(phases, sc)))
-        scales.append(sc[0] if common else 1.0)
-    return _Stencil(n_s, n_cv, pad, period, step, tuple(out_phases), tuple(scales))
-
-
-# the operations of a stencil program (shared with the compiled kernel, _kernels.c)
-_ADD2, _SUB2, _MUL1, _ADD, _SUB, _MULADD, _SCALE = range(7)
-
-
-def _stencil_program(st: _Stencil, deriv: int) -> list[list[tuple[int, int, int, float]]]:
-    """Per phase, the operations ``(op, a, b, coef)`` that make one sample of derivative
-    ``deriv`` from the padded CVs ``q * step + a`` (and ``+ b``): unit coefficients are adds
-    and subtracts; a sum starts from two of them where it can (the default's points: 3
-    operations, a derivative: 1). The numpy path (:func:`_stencil_ops`) and the compiled
-    kernel run the same program, so they give the same bits."""
-    phases = []
-    for taps, scale in st.phases[deriv]:
-        terms = sorted(taps, key=lambda term: (term[1] != 1.0, term[1] != -1.0))
-        (a0, c0), rest = terms[0], terms[1:]
-        prog = []
-        if c0 == 1.0 and rest and rest[0][1] in (1.0, -1.0):
-            a1, c1 = rest.pop(0)
-            prog.append((_ADD2 if c1 == 1.0 else _SUB2, a0, a1, 1.0))
-        else:
-            prog.append((_MUL1, a0, 0, c0))
-        for a, c in rest:
-            if c in (1.0, -1.0):
-                prog.append((_ADD if c == 1.0 else _SUB, a, 0, 1.0))
-            else:
-                prog.append((_MULADD, a, 0, c))
-        if scale is not None:
-            prog.append((_SCALE, 0, 0, scale))
-        phases.append(prog)
-    return phases
-
-
-def _stencil_ops(st: _Stencil, deriv: int, src: np.ndarray, dst: np.ndarray,
-                 tmp: np.ndarray, axis: int, dt: np.dtype) -> list:
-    """Operations ``(ufunc, a, b, out)`` running :func:`_stencil_program` along ``axis``:
-    ``src`` is padded along it, ``dst`` and ``tmp`` have the samples."""
-
-    def along(a, start, stride, count):
-        idx = [slice(None)] * a.ndim
-        idx[axis] = slice(start, start + stride * (count - 1) + 1, stride)
-        return a[tuple(idx)]
-
-    ops = []
-    for r, prog in enumerate(_stencil_program(st, deriv)):
-        count = len(range(r, st.n_s, st.period))
-        o, t = along(dst, r, st.period, count), along(tmp, r, st.period, count)
-
-        def cv(off, count=count):
-            return along(src, off, st.step, count)
-
-        for op, a, b, c in prog:
-            if op in (_ADD2, _SUB2):
-                ops.append((np.add if op == _ADD2 else np.subtract, cv(a), cv(b), o))
-            elif op == _MUL1:
-                ops.append((np.multiply, cv(a), dt.type(c), o))
-            elif op in (_ADD, _SUB):
-                ops.append((np.add if op == _ADD else np.subtract, o, cv(a), o))
-            elif op == _MULADD:
-                ops.append((np.multiply, cv(a), dt.type(c), t))
-                ops.append((np.add, o, t, o))
-            else:
-                ops.append((np.multiply, o, dt.type(c), o))
-    return ops
-
-
-def _kernel_program(st: _Stencil, deriv: int) -> tuple:
-    """:func:`_stencil_program` encoded for the compiled kernel."""
-    phases = _stencil_program(st, deriv)
-    starts = np.cumsum([0] + [len(p) for p in phases]).astype(np.intc)
-    flat = [ins for p in phases for ins in p]
-    code = np.array([(op, a, b) for op, a, b, _ in flat], np.intc).reshape(-1)
-    coef = np.array([c for *_, c in flat], np.float32)
-    return (st.period, st.step, st.pad[0], st.n_s, starts, code, coef)
-
-
-def _normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,
-                  s: np.ndarray, out: np.ndarray | None = None) -> None:
-    """``n = S_u x S_v`` and ``s = 1 / |n|`` from component-major derivatives ``(3, ...)``
-    (``t``: scratch of one component's shape); ``|n|`` is clamped at 1e-10, so a degenerate
-    normal stays 0 when multiplied by ``s``. ``out`` (``(..., 3)``, interleaved), if given,
-    receives the unit normals ``n * s``."""
-    for a, b, c in ((1, 2, 0), (2, 0, 1), (0, 1, 2)):   # n_c = su_a sv_b - su_b sv_a
-        np.multiply(su[a], sv[b], out=n[c])
-        np.multiply(su[b], sv[a], out=t)
-        np.subtract(n[c], t, out=n[c])
-        if c == 0:
-            np.multiply(n[0], n[0], out=s)
-        else:
-            np.multiply(n[c], n[c], out=t)
-            np.add(s, t, out=s)
-    np.maximum(s, 1e-20, out=s)
-    np.sqrt(s, out=s)
-    np.divide(1.0, s, out=s)
-    if out is not None:
-        for c in range(3):
-            np.multiply(n[c], s, out=out[..., c])
-
-
-def _run_ops(ops: list) -> None:
-    """Run precomputed ``(ufunc, a, b, out)`` operations (products, stencil adds)."""
-    for f, a, b, o in ops:
-        f(a, b, out=o)
 
 
 @dataclass(frozen=True)

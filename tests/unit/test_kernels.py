@@ -11,7 +11,7 @@ import scipy.sparse as sp
 from geometry_fixtures import bumpy_hierarchy, point_major
 
 from lw_usd.hbspline import hierarchy as hier
-from lw_usd.hbspline import make_operators, make_tessellation, push_down
+from lw_usd.hbspline import make_operators, make_tessellation, push_down, stencil
 from lw_usd.hbspline import tessellate as tessmod
 
 kernels = hier._kernels
@@ -112,7 +112,7 @@ def test_stencil_kernel_refuses_what_it_cannot_do():
     nu, nv = tess.net_shape
     su, sv = tess._stencils
     npu, npv = nu + sum(su.pad), nv + sum(sv.pad)
-    progs = [tessmod._kernel_program(st, d) for st in (sv, su) for d in (0, 1)]
+    progs = [stencil.kernel_program(st, d) for st in (sv, su) for d in (0, 1)]
     n = tess.n_points
     pts = np.empty((1, n, 3), np.float32)
     work = np.empty(10**6, np.float32)
