@@ -623,10 +623,14 @@ class _Composed:
 
     def job(self, spec: BakeSpec):
         job = _job(spec, self.stage, self.head)
+        self.drop()
+        return job
+
+    def drop(self) -> None:
+        """Let the stage go (once), and what parsing a long take left free in the heap."""
         if self.stage is not None:
             self.stage = None
-            release_freed_memory()    # what parsing a long take left free in the heap
-        return job
+            release_freed_memory()
 
 
 def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float,
@@ -703,7 +707,7 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
         def make_job():
             return key, composed.job(spec)
     else:                             # nothing to evaluate here (Dask workers read the
-        composed.stage = None         # inputs themselves; or every chunk is reused)
+        composed.drop()               # inputs themselves; or every chunk is reused)
     run = _executor(args, len(todo), client, make_job)
     for path in run(bake_chunk, todo):
         name = Path(path).stem.split("_")

@@ -215,21 +215,29 @@ def keep_freed_memory() -> bool:
     if _KEPT:
         return _KEPT[0]
     ok = False
-    if sys.platform.startswith("linux"):
+    mallopt = _glibc("mallopt")
+    if mallopt is not None:
         import ctypes
-        import ctypes.util
 
-        try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-            mallopt = libc.mallopt
-        except (OSError, AttributeError):      # not glibc (musl has no mallopt)
-            mallopt = None
-        if mallopt is not None:
-            mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
-            ok = bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and \
-                bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+        mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+        ok = bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and \
+            bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     _KEPT.append(ok)
     return ok
+
+
+def _glibc(name: str):
+    """glibc's function ``name`` (ctypes), or None where there is none (not Linux, or a libc
+    without it: musl has no ``mallopt``)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    import ctypes.util
+
+    try:
+        return getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
+    except (OSError, AttributeError):
+        return None
 
 
 def release_freed_memory() -> None:
@@ -238,17 +246,12 @@ def release_freed_memory() -> None:
     layer leaves tens of MB free in holes among live allocations that the bake's arrays do not
     fit in, which :func:`keep_freed_memory` would otherwise keep resident for the whole bake
     (10,000 frames: peak 5 MB lower)."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import ctypes.util
+    trim = _glibc("malloc_trim")
+    if trim is not None:
+        import ctypes
 
-    try:
-        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
-    except (OSError, AttributeError):          # not glibc
-        return
-    trim.argtypes = (ctypes.c_size_t,)
-    trim(0)
+        trim.argtypes = (ctypes.c_size_t,)
+        trim(0)
 
 
 _CACHE_OFF = ("", "0", "off", "no", "none", "false")
