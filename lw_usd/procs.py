@@ -1,11 +1,65 @@
-"""Processes, asked about without signalling them (no numpy, no pxr)."""
+"""Processes, asked about without signalling them, and the temporary files of writers
+(no numpy, no pxr, no extension module: pool processes import it from a thread).
+
+Every file this project writes is written to a temporary name beside it and renamed into
+place. The name carries the writer's pid (``.NAME.PID-HEX.tmp.EXT``), so whoever finds one
+can tell a killed writer's leftover from a file being written (:func:`stale_temporaries`).
+"""
 
 from __future__ import annotations
 
+import fnmatch
 import os
+import re
 import sys
+from pathlib import Path
 
-__all__ = ["pid_alive"]
+__all__ = ["pid_alive", "temporary_path", "create_temporary", "stale_temporaries",
+           "write_text_atomically"]
+
+_TEMPORARY = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)-[0-9a-f]+\.tmp(?P<ext>\.[^.]*)?$")
+
+
+def temporary_path(target: str | os.PathLike, suffix: str | None = None) -> Path:
+    """The name a writer of ``target`` writes to before renaming: ``.STEM.PID-HEX.tmp.EXT``
+    beside it (``EXT``: ``suffix``, default the target's own; the file is not created)."""
+    t = Path(os.fspath(target))
+    ext = t.suffix if suffix is None else suffix
+    return t.with_name(f".{t.stem}.{os.getpid()}-{os.urandom(6).hex()}.tmp{ext}")
+
+
+def create_temporary(target: str | os.PathLike, suffix: str | None = None) -> Path:
+    """:func:`temporary_path`, created empty (exclusively, with the permissions of any new
+    file: the umask's); raises ``OSError`` where the folder cannot be written."""
+    tmp = temporary_path(target, suffix)
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    return tmp
+
+
+def write_text_atomically(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file renamed into place: a
+    reader never sees half a file, and a failed write leaves nothing (raises ``OSError``)."""
+    target = Path(os.fspath(path))
+    tmp = create_temporary(target)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return target
+
+
+def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:
+    """The temporary files in ``folder`` of targets whose stem matches ``pattern`` whose
+    writer process is gone (killed mid-write); a live writer's files are not listed, nor
+    those of a pid another user's process has now."""
+    out = []
+    for p in Path(os.fspath(folder)).glob(".*.tmp*"):
+        m = _TEMPORARY.match(p.name)
+        if m and fnmatch.fnmatchcase(m["stem"], pattern) and pid_alive(int(m["pid"])) is False:
+            out.append(p)
+    return sorted(out)
 
 
 def pid_alive(pid: int) -> bool | None:

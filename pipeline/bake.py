@@ -221,6 +221,7 @@ def _cache_evaluator(key, ev) -> None:
     """Write the evaluator to the cache folder (atomically; a folder that cannot be written
     only means no cache) and keep the :data:`_MAX_CACHED_FILES` most recently used."""
     from lw_usd.hbspline import csr
+    from lw_usd.procs import stale_temporaries
     from pipeline.common import atomic_path
 
     path = _evaluator_file(key)
@@ -234,10 +235,8 @@ def _cache_evaluator(key, ev) -> None:
                        key=lambda p: p.stat().st_mtime)
         for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
             old.unlink(missing_ok=True)
-        now = time.time()
-        for left in path.parent.glob(".*.tmp.pickle"):   # of writers killed mid-write
-            if now - left.stat().st_mtime > 3600:
-                left.unlink(missing_ok=True)
+        for left in stale_temporaries(path.parent):     # of writers killed mid-write
+            left.unlink(missing_ok=True)
     except OSError:
         pass
 
@@ -510,6 +509,12 @@ def _watch_owner(owner: int, every: float = 1.0) -> None:
     a process pool's workers otherwise wait on their task queue forever."""
     import threading
 
+    # imported here, not first in the thread: the thread would import while this one imports
+    # pxr, whose libraries take the GIL in their static initializers, inside dlopen; an
+    # extension module loaded by the thread meanwhile (holding the GIL, waiting for dlopen's
+    # lock) deadlocked both (seen 2026-12-18 when lw_usd.procs imported secrets)
+    import lw_usd.procs  # noqa: F401
+
     def watch():
         while _owner_alive(owner):
             time.sleep(every)
@@ -680,6 +685,10 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
                else None, inline=data, topology=topology,
                provenance={"bakeKey": key, "form": args.form},
                xform_prims=[p.name for p in composed.head.parts])
+    from lw_usd.procs import stale_temporaries
+
+    for left in stale_temporaries(out.parent, out.stem):     # the root layer of a killed bake
+        left.unlink(missing_ok=True)
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),
@@ -690,8 +699,8 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
 def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress):
     """Bake the chunks of a chunked shot that are missing or stale (run by the executor of
     ``args``); returns their files in frame order and how many were reused."""
+    from lw_usd.procs import stale_temporaries
     from lw_usd.usd.shot_io import read_chunk_key
-    from lw_usd.usd.stage_io import stale_temporaries
 
     key = spec.key
     reused = 0
@@ -717,7 +726,7 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
     for stale in chunk_dir.glob("chunk_*.usdc"):
         if stale.name not in keep:
             stale.unlink()
-    for left in stale_temporaries(chunk_dir, "chunk_*"):    # from a killed bake
+    for left in stale_temporaries(chunk_dir):     # chunks, manifest, skin of a killed bake
         left.unlink(missing_ok=True)
     return chunk_files, reused
 

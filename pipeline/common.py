@@ -6,7 +6,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -71,11 +70,10 @@ def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *
 @contextmanager
 def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``out``; rename it over ``out`` only on success."""
+    from lw_usd.procs import create_temporary
+
     out = Path(out)
-    suffix = out.suffix if suffix is None else suffix
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=f".tmp{suffix}", dir=out.parent)
-    os.close(fd)
-    tmp = Path(tmp)
+    tmp = create_temporary(out, suffix)       # named with this pid: see stale_temporaries
     try:
         yield tmp
         os.replace(tmp, out)

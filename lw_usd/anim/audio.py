@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import tempfile
 import wave
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import numpy as np
 from lw_usd.anim.performance import AudioRef
 from lw_usd.anim.timing import PhoneTimeline
 from lw_usd.errors import AnimationError
+from lw_usd.procs import create_temporary
 
 __all__ = [
     "ESPEAK_PROGRAM",
@@ -98,13 +98,10 @@ def synthesize_speech(text: str, wav_path: str | os.PathLike, *, voice: str = "e
     if not out.parent.is_dir():
         raise AnimationError(f"@{out}@: expected an existing output folder, got none")
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".tmp.wav",
-                                        dir=out.parent)
+        tmp = create_temporary(out, ".wav")
     except OSError as exc:
         raise AnimationError(f"@{out}@: expected a writable folder, got {exc.strerror}"
                              ) from None
-    os.close(fd)
-    tmp = Path(tmp_name)
     cmd = [exe, "-b", "1", "-v", voice, "-s", str(int(round(wpm))), "-w", str(tmp)]
     shown = " ".join([ESPEAK_PROGRAM if espeak is None else os.fspath(espeak), "-b", "1",
                       "-v", voice, "-s", str(int(round(wpm))), "-w", str(out)])
@@ -129,7 +126,6 @@ def synthesize_speech(text: str, wav_path: str | os.PathLike, *, voice: str = "e
         if frames == 0:
             raise AnimationError(f"@{out}@: `{shown}`: expected audio, got an empty WAV")
         try:
-            os.chmod(tmp, 0o644)
             os.replace(tmp, out)
         except OSError as exc:
             raise AnimationError(f"@{out}@: expected a writable WAV path, got "

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lw_usd.errors import AnimationError
+from lw_usd.procs import write_text_atomically
 
 __all__ = [
     "AnimationWarning",
@@ -192,7 +193,7 @@ def write_rhubarb_tsv(timeline: PhoneTimeline, path: str | Path) -> None:
     lines = [f"{s:.3f}\t{lab}" for s, lab in zip(timeline.starts, timeline.labels)]
     if len(timeline):
         lines.append(f"{timeline.ends[-1]:.3f}\tX")
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text_atomically(path, "\n".join(lines) + "\n")
 
 
 def write_rhubarb_json(timeline: PhoneTimeline, path: str | Path, *, sound_file: str = ""
@@ -205,7 +206,7 @@ def write_rhubarb_json(timeline: PhoneTimeline, path: str | Path, *, sound_file:
             for s, e, lab in zip(timeline.starts, timeline.ends, timeline.labels)
         ],
     }
-    Path(path).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    write_text_atomically(path, json.dumps(doc, indent=2) + "\n")
 
 
 # ---------------------------------------------------------------- TextGrid
@@ -385,7 +386,7 @@ def write_textgrid(tiers: dict[str, PhoneTimeline] | PhoneTimeline, path: str | 
             for j, (s, e, lab) in enumerate(rows, 1):
                 out += [f"        intervals [{j}]:", f"            xmin = {s!r} ",
                         f"            xmax = {e!r} ", f"            text = {q(lab)} "]
-    Path(path).write_text("\n".join(out) + "\n", encoding="utf-8")
+    write_text_atomically(path, "\n".join(out) + "\n")
 
 
 # ---------------------------------------------------------------- Papagayo / MOHO

@@ -6,13 +6,13 @@ This is the only module of the project that imports OpenImageIO.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
 from lw_usd.errors import FileNotFound, LangwidereError, OutputError
+from lw_usd.procs import create_temporary
 
 __all__ = ["IMAGE_FORMATS", "write_image", "read_image"]
 
@@ -63,15 +63,11 @@ def write_image(path: str | os.PathLike[str], rgb: np.ndarray, *, exr_type: str 
     if target.is_dir():
         raise OutputError(f"@{target}@: is a folder, expected an image file path")
     try:
-        handle, temp_name = tempfile.mkstemp(
-            prefix=f".{target.name}.", suffix=f".tmp{ext}", dir=folder
-        )
+        temp_name = os.fspath(create_temporary(target, ext))
     except OSError as error:
         raise OutputError(f"@{target}@: cannot write to @{folder}@: {error.strerror}") from None
-    os.close(handle)
     try:
         _write_oiio(temp_name, pixels, ext, exr_type, target)
-        os.chmod(temp_name, 0o644)
         os.replace(temp_name, target)
     except BaseException:
         Path(temp_name).unlink(missing_ok=True)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import secrets
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,7 +25,7 @@ from lw_usd.errors import (
     UsdError,
     ValueOutOfRange,
 )
-from lw_usd.procs import pid_alive
+from lw_usd.procs import stale_temporaries, temporary_path
 from lw_usd.usd.schema import GENERATOR_KEY, SCHEMA_VERSION, TOOL_VERSION_KEY, VERSION_KEY
 
 __all__ = [
@@ -223,10 +222,9 @@ def save_layer(layer: Sdf.Layer, path: str | os.PathLike) -> Path:
         raise OutputError(f"@{target}@: the folder {target.parent} does not exist")
     if target.is_dir():
         raise OutputError(f"@{target}@: expected a file path, got a directory")
-    # the writer's pid in the name: a folder's owner can tell a killed writer's leftover
-    # (``.NAME.PID-HEX.tmp.EXT``) from a file being written (see :func:`stale_temporaries`)
-    tmp = target.with_name(f".{target.stem}.{os.getpid()}-{secrets.token_hex(6)}.tmp"
-                           f"{target.suffix}")
+    # the writer's pid in the name: a killed writer's leftover is told from a file being
+    # written (``lw_usd.procs.stale_temporaries``)
+    tmp = temporary_path(target)
     try:
         try:
             with tf_errors(str(target), OutputError):
@@ -257,18 +255,6 @@ def _free_space(folder: Path) -> str:
         return f"{shutil.disk_usage(folder).free / 2**20:.0f} MB free in {folder}"
     except OSError:
         return f"in {folder}"
-
-
-def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:
-    """Temporary files :func:`save_layer` left in ``folder`` for targets matching ``pattern``
-    whose writer process is gone (killed mid-write); a live writer's files are not listed, nor
-    those of a pid another user's process has now."""
-    out = []
-    for p in Path(os.fspath(folder)).glob(f".{pattern}.*.tmp.*"):
-        pid_part = p.name.split(".")[-3].split("-")[0]
-        if pid_part.isdigit() and pid_alive(int(pid_part)) is False:
-            out.append(p)
-    return sorted(out)
 
 
 def pin_stage(obj, stage: Usd.Stage):

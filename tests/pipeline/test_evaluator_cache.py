@@ -110,15 +110,19 @@ def test_the_cache_keeps_the_most_recently_used(small_shot_inputs, tmp_path, mon
         _bake(head, anim, tmp_path / f"s{s}.usd", "--samples", s)
     names = _files(folder)
     assert len(names) == 2 and kept not in names
-    # the temporary file of a writer killed an hour ago goes, a fresh one (being written) stays
-    old = folder / "evaluators" / ".a.x.tmp.pickle"
-    fresh = folder / "evaluators" / ".b.y.tmp.pickle"
+    # the temporary file of a writer killed mid-write goes, a live writer's stays
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    old = folder / "evaluators" / f".a.{gone}-0a1b2c.tmp.pickle"
+    live = folder / "evaluators" / f".b.{os.getpid()}-0a1b2c.tmp.pickle"
     old.write_bytes(b"x")
-    fresh.write_bytes(b"x")
-    os.utime(old, (1, 1))
+    live.write_bytes(b"x")
     _fresh()
     _bake(head, anim, tmp_path / "s6.usd", "--samples", "6")
-    assert not old.exists() and fresh.exists()
+    assert not old.exists() and live.exists()
 
 
 @pytest.mark.parametrize("change", ["code", "head"])

@@ -551,7 +551,7 @@ def test_write_image_to_a_folder_or_unwritable_place_fails(tmp_path, monkeypatch
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(image_io.tempfile, "mkstemp", refuse)  # as in a read-only folder
+    monkeypatch.setattr(image_io, "create_temporary", refuse)  # as in a read-only folder
     with pytest.raises(OutputError, match="cannot write to .*Permission denied"):
         write_image(tmp_path / "x.png", np.zeros((2, 2, 3)))
 
