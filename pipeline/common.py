@@ -104,6 +104,18 @@ def _lock(fd: int) -> bool:
     return True
 
 
+def _unlock_and_close(fd: int) -> None:
+    """Release the lock :func:`_lock` took and close ``fd`` (``flock``: closing releases it;
+    Windows asks for the locked byte to be unlocked first, from the position it was locked at)."""
+    if sys.platform == "win32":
+        import msvcrt
+
+        with suppress(OSError):
+            os.lseek(fd, 0, os.SEEK_SET)
+            msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)
+    os.close(fd)
+
+
 @contextmanager
 def output_lock(out: str | os.PathLike, tool: str = "lw bake") -> Iterator[None]:
     """Hold ``.NAME.lock`` beside the output ``out`` while writing it: a second process
@@ -142,10 +154,13 @@ def output_lock(out: str | os.PathLike, tool: str = "lw bake") -> Iterator[None]
         os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
         yield
     finally:
-        if sys.platform != "win32":               # (Windows cannot remove an open file)
+        if sys.platform != "win32":
             with suppress(FileNotFoundError):
                 path.unlink()
-        os.close(fd)                              # releases the lock
+        _unlock_and_close(fd)
+        if sys.platform == "win32":               # (Windows cannot remove an open file; one
+            with suppress(OSError):               # another bake opened since stays)
+                path.unlink()
 
 
 class Progress:
