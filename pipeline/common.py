@@ -23,6 +23,20 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # noqa: D401 - argparse API
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
+    def parse_known_args(self, args=None, namespace=None):
+        # an option's value that starts like a negative number (``--frames -12:48``) is taken
+        # as the value, not as an unknown option (argparse takes only plain numbers so)
+        args = list(sys.argv[1:] if args is None else args)
+        one = {s for a in self._actions if a.nargs is None for s in a.option_strings}
+        out = []
+        for arg in args:
+            if out and out[-1] in one and len(arg) > 1 and arg[0] == "-" and \
+                    (arg[1].isdigit() or arg[1] == "."):
+                out[-1] = f"{out[-1]}={arg}"
+            else:
+                out.append(arg)
+        return super().parse_known_args(out, namespace)
+
 
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p = _Parser(prog=prog, description=description)

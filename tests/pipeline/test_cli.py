@@ -103,3 +103,23 @@ def test_reading_a_head_imports_no_scipy(small_shot_inputs):
             "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'); "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_a_frame_range_may_start_below_zero(small_shot_inputs, tmp_path, capsys):
+    """``--frames -2:1`` is a range, not an unknown option ``-2:1`` (argparse takes only plain
+    negative numbers as values); the bake and the preview take it so."""
+    from pipeline import bake, preview
+
+    args = bake._parser().parse_args(["h.usda", "a.usda", "-o", "s.usd", "--frames", "-2:1"])
+    assert args.frames == "-2:1"
+    head, anim = small_shot_inputs
+    out = tmp_path / "neg.usd"
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--frames", "-2:1", "--json",
+                 "--quiet"]) == 0
+    assert '"first": -2' in capsys.readouterr().out
+    assert preview._parser().parse_args([str(out), "-o", "p.png", "--frames", "-2,0"]
+                                        ).frames == "-2,0"
+    from lw_usd.errors import UsageError
+
+    with pytest.raises(UsageError, match="unrecognized arguments: -x"):     # still an option
+        bake._parser().parse_args(["h.usda", "-o", "s.usd", "-x"])
