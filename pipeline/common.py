@@ -39,7 +39,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def make_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description=description)
+    """A stage's parser; ``description`` may be its module docstring's first line, which
+    starts with the stage's name in backquotes: --help shows the rest, as a sentence."""
+    name = f"``{prog}``:"
+    if description.startswith(name):
+        description = description[len(name):].strip()
+        description = description[:1].upper() + description[1:]
+    p = _Parser(prog=prog, description=description.replace("``", "'"))
     p.add_argument("--verbose", action="store_true", help="show tracebacks of errors")
     return p
 

@@ -17,6 +17,18 @@ def test_help_lists_every_stage(capsys):
         assert name in out
 
 
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_each_stage_help_reads_as_text(stage, capsys):
+    """A stage's --help describes it in a sentence: no reST markup from its docstring."""
+    with pytest.raises(SystemExit) as done:                      # argparse's help action
+        main([stage, "--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert "``" not in out and f"usage: lw {stage}" in out
+    description = out.split("\n\n")[1].strip()
+    assert description[:1].isupper() and not description.startswith("lw ")
+
+
 def test_version(capsys):
     import lw_usd
 
