@@ -2,9 +2,9 @@
 
     lw info FILE [--json]
 
-Prints the stage metadata, each head (levels, offsets per level, muscles by kind, landmarks,
-parts) and what is animated (muscles, pose attributes, frame range). Exit 0, or 2 when the
-file cannot be read.
+Prints the stage metadata, what wrote it (a baked shot: its form, frames and chunk files),
+each head (levels, offsets per level, muscles by kind, landmarks, parts) and what is animated
+(muscles, pose attributes, frame range). Exit 0, or 2 when the file cannot be read.
 """
 
 from __future__ import annotations
@@ -31,8 +31,16 @@ def format_info(info: dict) -> str:
         f"schema version: {info['schemaVersion'] if info['schemaVersion'] is not None else '-'}",
         f"units: upAxis {info['upAxis']}, metersPerUnit {info['metersPerUnit']:g}",
         f"time: {info['timeCodesPerSecond']:g} time codes/s, "
-        f"frames {'-' if rng is None else f'{rng[0]:g}..{rng[1]:g}'}",
+        f"{'no frame range' if rng is None else f'frames {rng[0]:g}..{rng[1]:g}'}",
     ]
+    b = info.get("bake")
+    if b:
+        where = (f"in {b['chunks']} chunk file{'s' * (b['chunks'] != 1)} (value clips)"
+                 if b["chunks"] else "in the root layer")
+        lines.append(f"baked by lw bake {b['toolVersion'] or '?'}: {b['form'] or '?'} form, "
+                     f"{b['frames']} frames {where}")
+    elif info.get("generator"):
+        lines.append(f"written by {info['generator']}")
     for h in info["heads"]:
         lines.append(f"head <{h['prim']}> {h['name']!r}")
         dims = "x".join(str(d) for d in h["baseDims"]) if h["baseDims"] else "?"

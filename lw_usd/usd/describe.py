@@ -11,7 +11,14 @@ from pxr import Usd, UsdGeom
 from lw_usd.usd.anim_io import ACTIVATION, POSE_ATTRIBUTES
 from lw_usd.usd.head_read import find_heads
 from lw_usd.usd.head_write import MUSCLES_NAME, SKIN_NAME
-from lw_usd.usd.schema import MUSCLE_API, PART_API, VERSION_KEY, applied_schemas
+from lw_usd.usd.schema import (
+    GENERATOR_KEY,
+    MUSCLE_API,
+    PART_API,
+    TOOL_VERSION_KEY,
+    VERSION_KEY,
+    applied_schemas,
+)
 from lw_usd.usd.stage_io import layer_label, open_stage, tf_errors
 
 __all__ = ["describe_stage"]
@@ -36,7 +43,10 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
     ``offsetCount``, ``samplesPerPatch``, ``meshPoints``, ``meshFaces``, ``muscles``
     {kind: [names]}, ``muscleCount``, ``landmarks``, ``parts``) and ``animation``
     (``muscles``: names with activation samples, ``pose``: animated pose attributes,
-    ``timeSampledAttributes``, ``sampleRange``).
+    ``timeSampledAttributes``, ``sampleRange``), ``generator`` (the ``lw`` stage that wrote
+    the root layer, or None) and ``bake`` (a shot ``lw bake`` wrote, else None: ``form``,
+    ``toolVersion``, ``key``, ``frames`` baked, ``chunks``: the chunk files its value clips
+    stitch, 0 when the samples are in the root layer).
 
     Raises
     ------
@@ -57,7 +67,31 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
             "frameRange": [stage.GetStartTimeCode(), stage.GetEndTimeCode()] if ranged else None,
             "heads": [_describe_head(stage.GetPrimAtPath(p)) for p in find_heads(stage)],
             "animation": _describe_animation(stage),
+            "generator": _root_data(stage).get(GENERATOR_KEY),
+            "bake": _describe_bake(stage),
         }
+
+
+def _root_data(stage: Usd.Stage) -> dict:
+    data = stage.GetRootLayer().customLayerData
+    return dict(data) if data else {}
+
+
+def _describe_bake(stage: Usd.Stage) -> dict | None:
+    data = _root_data(stage)
+    if data.get(GENERATOR_KEY) != "lw bake":
+        return None
+    head = stage.GetDefaultPrim()
+    skin = head.GetChild(SKIN_NAME) if head else None
+    points = skin.GetAttribute(UsdGeom.Tokens.points) if skin else None
+    clips = Usd.ClipsAPI(head).GetClipAssetPaths() if head else None
+    return {
+        "form": data.get("langwidere:form"),
+        "toolVersion": data.get(TOOL_VERSION_KEY),
+        "key": data.get("langwidere:bakeKey"),
+        "frames": points.GetNumTimeSamples() if points else 0,
+        "chunks": len(clips) if clips else 0,
+    }
 
 
 def _safe(fn, default=None):

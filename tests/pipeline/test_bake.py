@@ -607,3 +607,25 @@ def test_a_folder_that_cannot_be_written_is_one_line(small_shot_inputs, tmp_path
     assert err.endswith(f"cannot write in {tmp_path} (Permission denied)"), err
     assert len(err.splitlines()) == 1 and not out.exists()
 
+
+
+def test_info_says_how_a_shot_was_baked(small_shot_inputs, tmp_path, capsys):
+    """lw info on a shot: the form, how many frames, and whether they are in chunk files
+    (value clips) or in the root layer; on a head: what wrote it, and no frame range."""
+    from lw_usd.usd import describe_stage
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "c.usd", "--frames", "0:4", "--chunk", "2")
+    _bake(head, anim, tmp_path / "i.usd", "--frames", "1:3", "--form", "cage")
+    c, i = describe_stage(tmp_path / "c.usd")["bake"], describe_stage(tmp_path / "i.usd")["bake"]
+    assert (c["form"], c["frames"], c["chunks"]) == ("mesh", 5, 3)
+    assert (i["form"], i["frames"], i["chunks"]) == ("cage", 3, 0)
+    assert len(c["key"]) > 8 and c["key"] != i["key"]
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "c.usd")]) == 0
+    assert "mesh form, 5 frames in 3 chunk files (value clips)" in capsys.readouterr().out
+    assert main(["info", str(tmp_path / "i.usd")]) == 0
+    assert "cage form, 3 frames in the root layer" in capsys.readouterr().out
+    assert main(["info", str(head)]) == 0
+    out = capsys.readouterr().out
+    assert "no frame range" in out and "written by lw_usd.usd.write_head" in out

@@ -179,6 +179,7 @@ def test_describe(files):
     assert h["parts"] == ["EyeL", "EyeR", "TeethUpper", "TeethLower"]
     assert h["meshPoints"] == 36 * 8
     assert d["frameRange"] is None and d["animation"]["timeSampledAttributes"] == 0
+    assert d["generator"] == "lw_usd.usd.write_head" and d["bake"] is None
     a = describe_stage(anim)
     assert a["heads"] == [] and a["frameRange"] == [0.0, 4.0]
     assert a["animation"]["pose"] == ["lw:gaze", "lw:jaw:open", "lw:neck:rotate"]
