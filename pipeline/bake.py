@@ -327,9 +327,19 @@ def _dask_client(address: str):
     except ImportError:
         raise UsageError("--scheduler needs Dask: pip install 'langwidere[dask]'") from None
     try:
-        return Client(address, timeout="10s")
+        client = Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"--scheduler: cannot reach {address!r}: {exc}") from None
+    from pipeline._dask import Preload
+
+    try:
+        client.register_plugin(Preload())      # the workers import what a chunk needs, now
+    except Exception as exc:  # noqa: BLE001 - a worker's own error, re-raised by Dask
+        client.close()
+        raise UsageError(f"--scheduler: a worker of {address!r} cannot bake: "
+                         f"{type(exc).__name__}: {exc} (install langwidere in the workers' "
+                         f"environment)") from None
+    return client
 
 
 def _executor(args, n_jobs: int, client=None, make_job=None):

@@ -150,7 +150,35 @@ def test_dask_local_cluster_gives_identical_bytes(small_shot_inputs, tmp_path):
                                   dashboard_address=None) as cluster:
         _bake(head, anim, tmp_path / "dask" / "shot.usd", "--chunk", "3", "--scheduler",
               cluster.scheduler_address)
+        with distributed.Client(cluster.scheduler_address) as client:   # preloaded on each
+            got = client.run(lambda dask_worker: (
+                "langwidere-preload" in dask_worker.plugins,
+                "lw_usd.usd.shot_io" in __import__("sys").modules))
     assert _tree_bytes(tmp_path / "local") == _tree_bytes(tmp_path / "dask")
+    assert len(got) == 2 and set(got.values()) == {(True, True)}
+
+
+def test_dask_workers_that_cannot_bake_are_said_at_once(small_shot_inputs, tmp_path, capsys,
+                                                         monkeypatch):
+    """A worker that cannot import what a chunk needs fails the bake before any chunk, with
+    one line naming the scheduler (here a cluster in this process, whose import fails)."""
+    distributed = pytest.importorskip("distributed")
+    from pipeline import bake
+
+    def broken():
+        raise ImportError("No module named 'pxr'")
+
+    monkeypatch.setattr(bake, "_preload", broken)
+    head, anim = small_shot_inputs
+    out = tmp_path / "shot.usd"
+    with distributed.LocalCluster(n_workers=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        assert main(["bake", str(head), str(anim), "-o", str(out), "--chunk", "3",
+                     "--scheduler", cluster.scheduler_address]) == 2
+    err = capsys.readouterr().err
+    assert "cannot bake: ImportError: No module named 'pxr'" in err
+    assert cluster.scheduler_address in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() and not bake.chunk_folder(out).exists()
 
 
 @pytest.mark.parametrize("extra, needle", [
