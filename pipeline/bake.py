@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -360,6 +361,7 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
         return run
     if args.workers > 1 and n_jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
         from multiprocessing import get_context
 
         from lw_usd.hbspline import csr
@@ -375,15 +377,16 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
             # next chunk, stop flag, reports, and this process (a pool process stops claiming
             # when it is gone, e.g. killed: no orphan goes on baking)
             shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue(), os.getpid())
-            inbox = ctx.Queue() if make_job is not None else None
-            with ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
-                                     initializer=_pool_init, initargs=(inbox, *shared)) as pool:
+            with _job_inbox(ctx, make_job is not None) as inbox, \
+                    ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
+                                        initializer=_pool_init, initargs=(inbox, *shared)) as pool:
                 # the pool processes are started by a thread, so this process never waits
                 # for them (a fork server still importing what they bake with) to bake
                 futures: list = []
                 starter = _Starter(lambda: futures.extend(
                     pool.submit(_pool_loop, fn, jobs) for _ in range(n_pool)))
-                got = 0
+                done: set[int] = set()             # chunks written, by anyone
+                broken = False
                 try:
                     if inbox is not None:
                         job = None
@@ -396,22 +399,30 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                                 inbox.put(job)
                     while (i := _claim(shared, len(jobs))) is not None:
                         yield fn(*jobs[i])
-                        got += 1
-                        for path in _drain(shared[2], futures, block=False):
-                            got += 1
+                        done.add(i)
+                        for j, path in _drain(shared[2], futures, block=False):
+                            done.add(j)
                             yield path
                     starter.join()
-                    while got < len(jobs):         # the pool's last chunks
-                        for path in _drain(shared[2], futures, block=True):
-                            got += 1
+                    while len(done) < len(jobs):   # the pool's last chunks
+                        for j, path in _drain(shared[2], futures, block=True):
+                            done.add(j)
                             yield path
+                except BrokenProcessPool:          # a pool process was killed (the kernel's
+                    broken = True                  # OOM killer, kill -9): the pool is gone
+                    shared[1].value = 1
+                    starter.join()
                 except BaseException:
                     shared[1].value = 1            # the pool claims no more chunks
                     starter.join()                 # (no submit after the pool shuts down)
                     raise
-            if inbox is not None:          # the pool is gone: a job no process read (one
-                inbox.cancel_join_thread()  # that did not start) must not hold up exit
-                inbox.close()
+            if broken:
+                left = [i for i in range(len(jobs)) if i not in done]
+                sys.stderr.write(f"lw bake: warning: a pool process ended abruptly (killed, or "
+                                 f"out of memory?); this process bakes the {len(left)} "
+                                 f"chunk(s) left\n")
+                for i in left:
+                    yield fn(*jobs[i])
         return run
 
     def run(fn, jobs):
@@ -420,6 +431,22 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
         for j in jobs:
             yield fn(*j)
     return run
+
+
+@contextmanager
+def _job_inbox(ctx, wanted: bool):
+    """The queue that hands this process's job to the pool processes (None if not
+    ``wanted``). Once the pool is gone, a job no process read (one that did not start, or
+    died before reading it) must not hold up this process's exit: a queue's feeder thread
+    is joined at exit, and it would wait forever to write the job into a pipe nobody reads
+    (``lw bake`` printed its error, then hung)."""
+    inbox = ctx.Queue() if wanted else None
+    try:
+        yield inbox
+    finally:
+        if inbox is not None:
+            inbox.cancel_join_thread()
+            inbox.close()
 
 
 class _Starter(threading.Thread):
@@ -464,11 +491,11 @@ def _pool_init(inbox, *shared) -> None:
 
 
 # what the fork server imports for the pool processes: numpy, the evaluator, this module
-# (~0.2 s; no scipy: the job comes pickled by lw_usd.hbspline.csr). Not pxr: registering our
-# schema plugin starts pxr's (TBB) worker threads, which do not survive a fork (numpy's
-# OpenBLAS threads do: OpenBLAS stops them around fork); a pool process imports pxr itself
-# (~0.2 s)
-_PRELOAD = ("lw_usd.face.evaluate", "pipeline.bake")
+# (~0.2 s; no scipy: the job comes pickled by lw_usd.hbspline.csr), and pxr's modules the
+# chunk writer uses (~0.15 s; importing them starts no thread). Not lw_usd.usd: registering
+# our schema plugin starts pxr's (TBB) worker threads, which do not survive a fork (numpy's
+# OpenBLAS threads do: OpenBLAS stops them around fork); a pool process registers it itself
+_PRELOAD = ("lw_usd.face.evaluate", "pipeline.bake", "pxr.Sdf", "pxr.Usd", "pxr.UsdGeom")
 
 
 def _start_method() -> str:
@@ -552,14 +579,15 @@ def _pool_loop(fn, jobs) -> int:
     shared = _POOL["shared"]
     n = 0
     while (i := _claim(shared, len(jobs))) is not None:
-        shared[2].put(fn(*jobs[i]))
+        shared[2].put((i, fn(*jobs[i])))
         n += 1
     return n
 
 
 def _drain(done, futures, *, block: bool):
-    """Paths the pool reported; raises a pool process's error. ``block``: wait up to a few
-    seconds for one (a pool process's queue may deliver after its task returned)."""
+    """``(chunk index, path)`` the pool reported; raises a pool process's error. ``block``:
+    wait up to a few seconds for one (a pool process's queue may deliver after its task
+    returned)."""
     import queue
 
     waited = 0.0

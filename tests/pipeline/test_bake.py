@@ -657,3 +657,32 @@ def test_info_says_how_a_shot_was_baked(small_shot_inputs, tmp_path, capsys):
     assert main(["info", str(head)]) == 0
     out = capsys.readouterr().out
     assert "no frame range" in out and "written by lw_usd.usd.write_head" in out
+
+
+def test_a_pool_process_that_dies_leaves_its_chunks_to_the_bake(small_shot_inputs, tmp_path,
+                                                               package_env):
+    """A pool process killed (the OOM killer, kill -9) breaks the pool: the bake's own
+    process bakes every chunk not written yet, with one warning, and exits 0 with the bytes of
+    a one-worker bake. Here the pool processes die before reading the job the bake hands
+    them, which also hung the process at exit (the queue's feeder thread writing the job into
+    a pipe nobody read). In a subprocess: its pool processes are forks of it (monkeypatched)."""
+    import subprocess
+    import sys
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "ref.usd", "--chunk", "2")
+    code = ("import os, sys\n"
+            "from pipeline import bake\n"
+            "from pipeline.cli import main\n"
+            "bake._start_method = lambda: 'fork'\n"
+            "bake._preload = lambda: os._exit(1)      # every pool process dies at start\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    run = subprocess.run([sys.executable, "-c", code, "bake", str(head), str(anim), "-o",
+                          str(tmp_path / "shot.usd"), "--chunk", "2", "--workers", "3",
+                          "--quiet"], capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path, env=package_env)
+    assert run.returncode == 0, run.stderr
+    (line,) = run.stderr.strip().splitlines()
+    assert line.startswith("lw bake: warning: a pool process ended abruptly")
+    ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
+    assert {p.name: p.read_bytes() for p in (tmp_path / "shot.chunks").iterdir()} == ref
