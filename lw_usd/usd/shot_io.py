@@ -28,7 +28,7 @@ from lw_usd.usd.stage_io import save_layer
 
 __all__ = ["animation_range", "ChunkData", "write_chunk", "read_chunk_key", "write_shot",
            "CHUNK_KEY", "write_floor_layer", "compose_layers", "ShotGeometry",
-           "read_shot_geometry", "ClipProblem", "clip_problems"]
+           "read_shot_geometry", "ClipProblem", "clip_problems", "head_defined_elsewhere"]
 
 CHUNK_KEY = "langwidere:chunk"
 _VARYING = Sdf.VariabilityVarying
@@ -315,6 +315,27 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     stage = open_stage(Usd.Stage.Open(layer))
     del opened
     return stage
+
+
+def head_defined_elsewhere(stage: Usd.Stage, head: Usd.Prim, head_file: str | os.PathLike
+                           ) -> Sdf.Layer | None:
+    """The layer defining ``head`` when it is one of the layers sublayered over ``head_file``
+    (a stage of :func:`compose_layers`, ``head_file`` its last, weakest path) and nothing in
+    ``head_file``'s own layer stack defines it: the head asset given as an animation layer,
+    the animation layer as the head (the head's defaults would then hide the animation's
+    samples). None otherwise, also when the definition comes through a reference."""
+    stack = stage.GetLayerStack(includeSessionLayers=False)
+    real = os.path.realpath(os.fspath(head_file))
+    at = next((i for i, layer in enumerate(stack)
+               if layer.realPath and os.path.realpath(layer.realPath) == real), None)
+    if at is None:
+        return None
+    ours = {layer.identifier for layer in stack[at:]}
+    over = {layer.identifier for layer in stack[1:at]}
+    defs = [spec.layer for spec in head.GetPrimStack() if spec.specifier == Sdf.SpecifierDef]
+    if any(layer.identifier in ours for layer in defs):
+        return None
+    return next((layer for layer in defs if layer.identifier in over), None)
 
 
 class ClipProblem:

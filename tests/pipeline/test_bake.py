@@ -686,3 +686,25 @@ def test_a_pool_process_that_dies_leaves_its_chunks_to_the_bake(small_shot_input
     assert line.startswith("lw bake: warning: a pool process ended abruptly")
     ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
     assert {p.name: p.read_bytes() for p in (tmp_path / "shot.chunks").iterdir()} == ref
+
+
+def test_a_head_given_as_an_animation_layer_is_refused(small_shot_inputs, tmp_path, capsys):
+    """HEAD and ANIM swapped would bake a still face (the head's defaults, now the stronger
+    layer, hide the animation's samples): refused in one line naming both files, nothing
+    written. A HEAD that brings the head in through its own sublayers (a wrapper, a shot) or
+    a reference is a head."""
+    head, anim = small_shot_inputs
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["bake", str(anim), str(head), "-o", str(out / "s.usd"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "are the two swapped?" in err
+    assert f"@{anim}@: defines no head" in err and str(head) in err
+    assert list(out.iterdir()) == []
+    wrap = tmp_path / "wrap.usda"
+    wrap.write_text('#usda 1.0\n(\n    subLayers = [@./head.usda@]\n)\n')
+    ref = tmp_path / "ref.usda"
+    ref.write_text('#usda 1.0\n(\n    defaultPrim = "Head"\n)\n\n'
+                   'def "Head" (\n    prepend references = @./head.usda@\n)\n{\n}\n')
+    for h in (wrap, ref):
+        _bake(h, anim, out / f"{h.stem}.usd", "--frames", "0:1")
