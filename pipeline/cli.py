@@ -84,6 +84,16 @@ def main(argv: list[str] | None = None) -> int:
     return run_stage(STAGES[name][0], rest, verbose=verbose, prog=f"lw {name}")
 
 
+class Terminated(BaseException):
+    """SIGTERM (a farm's scheduler stopping or preempting the job), raised in the main thread
+    by :func:`entry`'s handler, so a stage stops as after Ctrl-C: temporary files removed,
+    pool processes stopped after their chunk, the lock released, the chunks written kept."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
     """Import a stage module and run its ``main(argv)`` under the error contract.
 
@@ -114,6 +124,10 @@ def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
         show = verbose
         sys.stderr.write(f"{prog}: interrupted\n")
         return 130
+    except Terminated:
+        show = verbose
+        sys.stderr.write(f"{prog}: terminated\n")
+        return 143                                  # 128 + SIGTERM, as the shell reports it
     except MemoryError as exc:
         if verbose:
             import traceback
@@ -152,6 +166,12 @@ def _report_usd_diagnostics(delegate, prog: str, show: bool) -> None:
 
 
 def entry() -> None:  # console script
+    import signal
+
+    try:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - no SIGTERM here
+        pass
     sys.exit(main())
 
 

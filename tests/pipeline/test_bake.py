@@ -470,6 +470,47 @@ def test_pool_processes_stop_when_the_bake_is_killed(tmp_path):
     assert len(list(chunks.glob("chunk_*.usdc"))) == settled < 600
 
 
+def test_sigterm_stops_a_bake_cleanly_and_the_rerun_finishes_it(tmp_path):
+    """SIGTERM (a farm preempting the job) of ``lw bake --workers 2``: it says 'terminated',
+    exits 143, leaves no temporary file, lock or shot, keeps the chunks written, and the
+    rerun reuses them."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from usd_fixtures import make_small_head, make_small_performance
+
+    from lw_usd.usd import write_animation, write_head
+
+    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
+    write_head(make_small_head(samples_per_patch=6), head)
+    write_animation(make_small_performance(3000), anim)
+    chunks = tmp_path / "shot.chunks"
+    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
+           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "2", "--quiet"]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(chunks.glob("chunk_*.usdc"))) < 6:        # both processes at work
+            assert p.poll() is None and time.monotonic() < deadline, "bake ended too early"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGTERM)
+        err = p.communicate(timeout=60)[1]
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 143 and err.strip().splitlines()[-1] == "lw bake: terminated"
+    left = sorted(x.name for x in tmp_path.rglob("*") if ".tmp" in x.name or "lock" in x.name)
+    assert left == [] and not (tmp_path / "shot.usd").exists()
+    written = len(list(chunks.glob("chunk_*.usdc")))
+    assert 6 <= written < 600
+    done = subprocess.run([*cmd[:-1], "--json"], capture_output=True, text=True, check=True)
+    summary = json.loads(done.stdout)
+    assert summary["chunks"] == 600 and summary["chunks_reused"] == written
+
+
 def test_compiled_kernels_and_numpy_bake_the_same_bytes(small_shot_inputs, tmp_path):
     """A machine with the compiled kernels and one without write the same shot (a cluster may
     mix them): `lw bake` with LW_KERNELS=off against the default, in fresh processes."""
