@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -104,7 +105,8 @@ def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[P
 
 def _lock(fd: int) -> bool:
     """Take an exclusive lock on the open file ``fd`` without waiting; False if another
-    process holds it (where no file locks exist, always True)."""
+    process holds it, None where the file system has no locks (where Python has no file
+    locks at all, True)."""
     try:
         import fcntl
     except ImportError:                               # Windows
@@ -121,7 +123,15 @@ def _lock(fd: int) -> bool:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         return False
+    except OSError as exc:             # a file system without locks (some NFS mounts)
+        if exc.errno not in _NO_LOCKS:
+            raise
+        return None
     return True
+
+
+_NO_LOCKS = {getattr(errno, n) for n in ("ENOLCK", "EOPNOTSUPP", "ENOTSUP", "ENOSYS")
+             if hasattr(errno, n)}
 
 
 def _unlock_and_close(fd: int) -> None:
@@ -147,13 +157,24 @@ def output_lock(out: str | os.PathLike, tool: str = "lw bake") -> Iterator[None]
 
     out = Path(out)
     path = out.with_name(f".{out.name}.lock")
+    warned = False
     while True:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as exc:               # e.g. a folder this user cannot write in
             raise OutputError(f"@{out}@: cannot write in {path.parent} "
                               f"({exc.strerror or exc})") from None
-        if not _lock(fd):
+        try:
+            locked = _lock(fd)
+        except OSError as exc:
+            os.close(fd)
+            raise OutputError(f"@{out}@: cannot lock {path} ({exc.strerror or exc})") from None
+        if locked is None and not warned:
+            warned = True
+            sys.stderr.write(f"{tool}: warning: @{out}@: the file system of {path.parent} "
+                             f"cannot lock files, so a second {tool} of this output would not "
+                             f"be stopped\n")
+        elif locked is False:
             try:
                 holder = os.read(fd, 200).decode("utf-8", "replace").split()
             except OSError:

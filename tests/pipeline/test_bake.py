@@ -749,3 +749,32 @@ def test_a_head_given_as_an_animation_layer_is_refused(small_shot_inputs, tmp_pa
                    'def "Head" (\n    prepend references = @./head.usda@\n)\n{\n}\n')
     for h in (wrap, ref):
         _bake(h, anim, out / f"{h.stem}.usd", "--frames", "0:1")
+
+
+def test_a_file_system_without_locks_bakes_with_one_warning(small_shot_inputs, tmp_path,
+                                                            capsys, monkeypatch):
+    """Where the shot's folder cannot lock files (some NFS mounts: flock fails with ENOLCK),
+    the bake goes on and says once that a second bake would not be stopped; other lock
+    failures are not hidden."""
+    import errno
+
+    fcntl = pytest.importorskip("fcntl")
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    head, anim = small_shot_inputs
+    out = tmp_path / "nfs" / "s.usd"
+    out.parent.mkdir()
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot lock files" in err[0] and str(out) in err[0]
+    assert out.exists() and not (out.parent / ".s.usd.lock").exists()
+
+    def broken(fd, op):
+        raise OSError(errno.EBADF, os.strerror(errno.EBADF))
+
+    monkeypatch.setattr(fcntl, "flock", broken)
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet"]) == 2
+    assert "cannot lock" in capsys.readouterr().err
