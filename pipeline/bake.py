@@ -695,6 +695,7 @@ class _Composed:
 def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0: float,
           composed: _Composed) -> dict:
     import lw_usd
+    from lw_usd.errors import OutputError
     from lw_usd.usd.shot_io import write_shot
 
     chunks = plan_chunks(first, last, args.chunk)
@@ -715,7 +716,14 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
         chunk_files: list[Path] = []
     else:
         made = not chunk_dir.exists()
-        chunk_dir.mkdir(exist_ok=True)
+        if not made and not chunk_dir.is_dir():
+            raise OutputError(f"@{chunk_dir}@: expected the folder of {out.name}'s chunks, got "
+                              f"a file; remove it, or write the shot under another name")
+        try:
+            chunk_dir.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"@{chunk_dir}@: cannot make the folder of {out.name}'s chunks "
+                              f"({exc.strerror or exc})") from None
         try:
             chunk_files, reused = _bake_chunks(args, spec, chunks, chunk_dir, client, composed,
                                                progress)

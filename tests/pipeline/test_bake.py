@@ -778,3 +778,14 @@ def test_a_file_system_without_locks_bakes_with_one_warning(small_shot_inputs, t
     monkeypatch.setattr(fcntl, "flock", broken)
     assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet"]) == 2
     assert "cannot lock" in capsys.readouterr().err
+
+
+def test_a_file_where_the_chunk_folder_goes_is_one_line(small_shot_inputs, tmp_path, capsys):
+    head, anim = small_shot_inputs
+    (tmp_path / "s.chunks").write_text("not a folder")
+    assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "s.usd"), "--chunk", "2",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "expected the folder of s.usd's chunks, got a file" in err
+    assert (tmp_path / "s.chunks").read_text() == "not a folder"
+    assert not (tmp_path / "s.usd").exists()
