@@ -64,7 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise OutputError(f"-o: {str(out)!r} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:                      # a file on the way, no permission, read-only
+        raise OutputError(f"-o: cannot make the folder {str(out)!r} "
+                          f"({exc.strerror or exc})") from None
     t0 = time.perf_counter()
     written: dict[str, str] = {}
 

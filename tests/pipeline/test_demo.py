@@ -29,3 +29,11 @@ def test_demo_refuses_a_file_as_folder(tmp_path, capsys):
     f.write_text("not a folder")
     assert main(["demo", "-o", str(f)]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_demo_folder_under_a_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "x"
+    f.write_text("not a folder")
+    assert main(["demo", "-o", str(f / "sub")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "cannot make the folder" in err
