@@ -386,7 +386,7 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                 starter = _Starter(lambda: futures.extend(
                     pool.submit(_pool_loop, fn, jobs) for _ in range(n_pool)))
                 done: set[int] = set()             # chunks written, by anyone
-                broken = False
+                broken, late = False, []
                 try:
                     if inbox is not None:
                         job = None
@@ -412,11 +412,16 @@ def _executor(args, n_jobs: int, client=None, make_job=None):
                     broken = True                  # OOM killer, kill -9): the pool is gone
                     shared[1].value = 1
                     starter.join()
+                    late = _queued(shared[2])      # chunks written before it broke
                 except BaseException:
                     shared[1].value = 1            # the pool claims no more chunks
                     starter.join()                 # (no submit after the pool shuts down)
                     raise
             if broken:
+                for j, path in late:
+                    if j not in done:
+                        done.add(j)
+                        yield path
                 left = [i for i in range(len(jobs)) if i not in done]
                 sys.stderr.write(f"lw bake: warning: a pool process ended abruptly (killed, or "
                                  f"out of memory?); this process bakes the {len(left)} "
@@ -582,6 +587,18 @@ def _pool_loop(fn, jobs) -> int:
         shared[2].put((i, fn(*jobs[i])))
         n += 1
     return n
+
+
+def _queued(done) -> list:
+    """What the pool reported and nobody read yet (a broken pool's last chunks)."""
+    import queue
+
+    out = []
+    while True:
+        try:
+            out.append(done.get(timeout=0.05))
+        except (queue.Empty, OSError, EOFError):
+            return out
 
 
 def _drain(done, futures, *, block: bool):
