@@ -789,3 +789,17 @@ def test_a_file_where_the_chunk_folder_goes_is_one_line(small_shot_inputs, tmp_p
     assert len(err.splitlines()) == 1 and "expected the folder of s.usd's chunks, got a file" in err
     assert (tmp_path / "s.chunks").read_text() == "not a folder"
     assert not (tmp_path / "s.usd").exists()
+
+
+def test_spawned_pool_processes_bake_the_same_bytes(small_shot_inputs, tmp_path, monkeypatch):
+    """Where pool processes are spawned, not forked (macOS, Windows), they import everything
+    themselves and get the job pickled: the same bytes as a one-worker bake."""
+    from pipeline import bake
+
+    head, anim = small_shot_inputs
+    _bake(head, anim, tmp_path / "ref.usd", "--chunk", "1")
+    monkeypatch.setattr(bake, "_start_method", lambda: "spawn")
+    _bake(head, anim, tmp_path / "sp.usd", "--chunk", "1", "--workers", "3")
+    ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
+    assert {p.name: p.read_bytes() for p in (tmp_path / "sp.chunks").iterdir()} == ref
+    assert len(ref) == 8
