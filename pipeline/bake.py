@@ -551,11 +551,12 @@ def _watch_owner(owner: int, every: float = 1.0) -> None:
     a process pool's workers otherwise wait on their task queue forever."""
     import threading
 
-    # imported here, not first in the thread: the thread would import while this one imports
-    # pxr, whose libraries take the GIL in their static initializers, inside dlopen; an
-    # extension module loaded by the thread meanwhile (holding the GIL, waiting for dlopen's
-    # lock) deadlocked both (seen 2026-12-18 when lw_usd.procs imported secrets)
-    import lw_usd.procs  # noqa: F401
+    # asked once here, not first in the thread: its imports (lw_usd.procs; ctypes on Windows)
+    # would run while this thread imports pxr, whose libraries take the GIL in their static
+    # initializers, inside dlopen; an extension module loaded by the thread meanwhile
+    # (holding the GIL, waiting for dlopen's lock) deadlocked both (seen 2026-12-18 when
+    # lw_usd.procs imported secrets)
+    _owner_alive(owner)
 
     def watch():
         while _owner_alive(owner):
