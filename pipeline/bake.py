@@ -25,6 +25,7 @@ from pathlib import Path
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
+    check_head_first,
     check_output,
     check_samples,
     keep_freed_memory,
@@ -664,7 +665,7 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     from lw_usd.usd import read_head
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
-    _check_head_first(stage, args.head)
+    check_head_first(stage, args.head, "lw bake HEAD [ANIM ...]")
     composed = _Composed(stage, head)
     del stage
     client = _dask_client(args.scheduler) if args.scheduler else None
@@ -673,21 +674,6 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     finally:
         if client is not None:
             client.close()
-
-
-def _check_head_first(stage, head_file: str) -> None:
-    """Refuse a head asset given as an animation layer (HEAD and ANIM swapped): the head's
-    default values would hide the animation's samples, baking a still face."""
-    from lw_usd.errors import UsageError
-    from lw_usd.usd.head_read import find_head
-    from lw_usd.usd.shot_io import head_defined_elsewhere
-
-    prim = find_head(stage)
-    layer = head_defined_elsewhere(stage, prim, head_file)
-    if layer is not None:
-        raise UsageError(f"@{head_file}@: defines no head, while @{layer.realPath}@, given as "
-                         f"an animation layer, defines <{prim.GetPath()}>: expected the head "
-                         f"asset first (lw bake HEAD [ANIM ...]); are the two swapped?")
 
 
 class _Composed:

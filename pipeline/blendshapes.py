@@ -22,6 +22,7 @@ import time
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
+    check_head_first,
     check_output,
     check_samples,
     make_parser,
@@ -103,6 +104,7 @@ def run_blendshapes(args) -> dict:
         check_output(args.report, inputs)
     stage = compose_layers([*args.anim, args.head])
     head = read_head(stage)
+    check_head_first(stage, args.head, "lw blendshapes HEAD --anim ANIM")
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "atomic_path", "check_output", "output_lock", "Progress",
-           "print_json", "keep_freed_memory", "release_freed_memory", "cache_dir"]
+__all__ = ["make_parser", "check_head_first", "atomic_path", "check_output", "output_lock",
+           "Progress", "print_json", "keep_freed_memory", "release_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -86,6 +86,21 @@ def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *
     if not parent.is_dir():
         raise OutputError(f"output folder {str(parent)!r} does not exist (for @{out}@)")
     return out
+
+
+def check_head_first(stage, head_file: str | os.PathLike, usage: str) -> None:
+    """Refuse a head asset given as an animation layer (HEAD and ANIM swapped): the head's
+    default values would hide the animation's samples, giving a still face. ``stage``
+    composes the animation layers over ``head_file`` (``shot_io.compose_layers``)."""
+    from lw_usd.usd.head_read import find_head
+    from lw_usd.usd.shot_io import head_defined_elsewhere
+
+    prim = find_head(stage)
+    layer = head_defined_elsewhere(stage, prim, head_file)
+    if layer is not None:
+        raise UsageError(f"@{head_file}@: defines no head, while @{layer.realPath}@, given as "
+                         f"an animation layer, defines <{prim.GetPath()}>: expected the head "
+                         f"asset first ({usage}); are the two swapped?")
 
 
 @contextmanager

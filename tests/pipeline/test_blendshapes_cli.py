@@ -188,3 +188,14 @@ def test_solve_with_wrong_topology(files, tmp_path, capsys):
     assert lw(["blendshapes", str(d / "head.usda"), "--solve", str(shot), "-o",
                str(tmp_path / "r.usd")]) == 2
     assert "topology" in capsys.readouterr().err
+
+
+def test_a_head_given_as_the_animation_is_refused(files, tmp_path, capsys):
+    """HEAD and --anim swapped made a rig of a one-frame 'animation' without a word."""
+    d, _ = files
+    out = tmp_path / "r.usd"
+    assert lw(["blendshapes", str(d / "anim.usda"), "--anim", str(d / "head.usda"), "-o",
+               str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "are the two swapped?" in err
+    assert "lw blendshapes HEAD --anim ANIM" in err and not out.exists()
