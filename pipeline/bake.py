@@ -33,6 +33,7 @@ from pipeline.common import (
     output_lock,
     print_json,
     release_freed_memory,
+    warn_animation_elsewhere,
 )
 
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
@@ -473,11 +474,14 @@ class _Starter(threading.Thread):
     def join(self, timeout=None) -> None:
         """Wait for it; if the pool (or part of it) could not start, say so once: this
         process has baked, or goes on baking, the chunks no pool process claims."""
+        from concurrent.futures.process import BrokenProcessPool
+
         super().join(timeout)
-        if self.error is not None:
+        # a pool broken by a process that died is said by the bake, with what is left
+        if self.error is not None and not isinstance(self.error, BrokenProcessPool):
             sys.stderr.write(f"lw bake: warning: could not start the pool processes "
                              f"({self.error}); this process bakes their chunks\n")
-            self.error = None
+        self.error = None
 
 
 _POOL: dict = {}
@@ -666,6 +670,7 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
     check_head_first(stage, args.head, "lw bake HEAD [ANIM ...]")
+    warn_animation_elsewhere(stage, args.anims, "lw bake")
     composed = _Composed(stage, head)
     del stage
     client = _dask_client(args.scheduler) if args.scheduler else None

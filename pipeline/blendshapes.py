@@ -27,6 +27,7 @@ from pipeline.common import (
     check_samples,
     make_parser,
     print_json,
+    warn_animation_elsewhere,
 )
 
 __all__ = ["main", "run_blendshapes"]
@@ -105,6 +106,7 @@ def run_blendshapes(args) -> dict:
     stage = compose_layers([*args.anim, args.head])
     head = read_head(stage)
     check_head_first(stage, args.head, "lw blendshapes HEAD --anim ANIM")
+    warn_animation_elsewhere(stage, args.anim, "lw blendshapes")
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),

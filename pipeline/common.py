@@ -14,8 +14,9 @@ from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "check_head_first", "atomic_path", "check_output", "output_lock",
-           "Progress", "print_json", "keep_freed_memory", "release_freed_memory", "cache_dir"]
+__all__ = ["make_parser", "check_head_first", "warn_animation_elsewhere", "atomic_path",
+           "check_output", "output_lock", "Progress", "print_json", "keep_freed_memory",
+           "release_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -101,6 +102,19 @@ def check_head_first(stage, head_file: str | os.PathLike, usage: str) -> None:
         raise UsageError(f"@{head_file}@: defines no head, while @{layer.realPath}@, given as "
                          f"an animation layer, defines <{prim.GetPath()}>: expected the head "
                          f"asset first ({usage}); are the two swapped?")
+
+
+def warn_animation_elsewhere(stage, anim_files, tool: str) -> None:
+    """Say so when an animation layer animates prims none of which is the head (written for
+    another head prim path): its opinions move nothing, the face stays still."""
+    from lw_usd.usd.head_read import find_head
+    from lw_usd.usd.shot_io import layers_missing_the_head
+
+    head = find_head(stage).GetPath()
+    for path, roots in layers_missing_the_head(anim_files, head):
+        shown = ", ".join(f"<{r}>" for r in roots[:3]) + (", ..." if len(roots) > 3 else "")
+        sys.stderr.write(f"{tool}: warning: @{path}@ animates {shown}, not the head <{head}>: "
+                         f"it moves nothing (write it with lw anim --head-prim {head})\n")
 
 
 @contextmanager

@@ -28,7 +28,8 @@ from lw_usd.usd.stage_io import save_layer
 
 __all__ = ["animation_range", "ChunkData", "write_chunk", "read_chunk_key", "write_shot",
            "CHUNK_KEY", "write_floor_layer", "compose_layers", "ShotGeometry",
-           "read_shot_geometry", "ClipProblem", "clip_problems", "head_defined_elsewhere"]
+           "read_shot_geometry", "ClipProblem", "clip_problems", "head_defined_elsewhere",
+           "layers_missing_the_head"]
 
 CHUNK_KEY = "langwidere:chunk"
 _VARYING = Sdf.VariabilityVarying
@@ -336,6 +337,21 @@ def head_defined_elsewhere(stage: Usd.Stage, head: Usd.Prim, head_file: str | os
     if any(layer.identifier in ours for layer in defs):
         return None
     return next((layer for layer in defs if layer.identifier in over), None)
+
+
+def layers_missing_the_head(paths: Sequence[str | os.PathLike], head: Sdf.Path
+                            ) -> list[tuple[str, list[str]]]:
+    """The layers among ``paths`` (already open) with root prims none of which is ``head``
+    or an ancestor of it: animation written for another head prim (``lw anim`` without
+    ``--head-prim`` for a head that is not ``/Head``), whose opinions then move nothing.
+    Each as ``(path, [its root prim paths])``."""
+    out = []
+    for p in paths:
+        layer = Sdf.Layer.FindOrOpen(os.fspath(p))
+        roots = [spec.path for spec in layer.rootPrims] if layer else []
+        if roots and not any(head.HasPrefix(r) for r in roots):
+            out.append((os.fspath(p), [str(r) for r in roots]))
+    return out
 
 
 class ClipProblem:

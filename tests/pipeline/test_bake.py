@@ -723,6 +723,7 @@ def test_a_pool_process_that_dies_leaves_its_chunks_to_the_bake(small_shot_input
                           "--quiet"], capture_output=True, text=True, timeout=120,
                          cwd=tmp_path, env=package_env)
     assert run.returncode == 0, run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1, run.stderr
     (line,) = run.stderr.strip().splitlines()
     assert line.startswith("lw bake: warning: a pool process ended abruptly")
     ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
@@ -803,3 +804,21 @@ def test_spawned_pool_processes_bake_the_same_bytes(small_shot_inputs, tmp_path,
     ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
     assert {p.name: p.read_bytes() for p in (tmp_path / "sp.chunks").iterdir()} == ref
     assert len(ref) == 8
+
+
+def test_an_animation_of_another_prim_is_said(small_shot_inputs, tmp_path, capsys):
+    """An animation layer written for another head prim path moves nothing: the bake says so
+    once, naming the layer, the prims it animates and the head."""
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+
+    head, anim = small_shot_inputs
+    other = tmp_path / "other.usda"
+    write_animation(make_small_performance(3), other, head_prim="/Other")
+    capsys.readouterr()
+    _bake(head, other, tmp_path / "s.usd")
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert f"@{other}@ animates </Other>, not the head </Head>" in line
+    _bake(head, anim, tmp_path / "t.usd")
+    assert capsys.readouterr().err == ""
