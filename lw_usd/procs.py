@@ -12,10 +12,12 @@ import fnmatch
 import os
 import re
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["pid_alive", "temporary_path", "create_temporary", "stale_temporaries",
-           "write_text_atomically"]
+__all__ = ["pid_alive", "temporary_path", "create_temporary", "atomic_path",
+           "write_text_atomically", "stale_temporaries", "remove_stale_temporaries"]
 
 _TEMPORARY = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)-[0-9a-f]+\.tmp(?P<ext>\.[^.]*)?$")
 
@@ -36,18 +38,26 @@ def create_temporary(target: str | os.PathLike, suffix: str | None = None) -> Pa
     return tmp
 
 
-def write_text_atomically(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` through a temporary file renamed into place: a
-    reader never sees half a file, and a failed write leaves nothing (raises ``OSError``)."""
-    target = Path(os.fspath(path))
-    tmp = create_temporary(target)
+@contextmanager
+def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``out`` (:func:`create_temporary`); rename it over
+    ``out`` only on success, else remove it."""
+    out = Path(os.fspath(out))
+    tmp = create_temporary(out, suffix)
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
+        yield tmp
+        os.replace(tmp, out)
     finally:
         if tmp.exists():
             tmp.unlink()
-    return target
+
+
+def write_text_atomically(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file renamed into place: a
+    reader never sees half a file, and a failed write leaves nothing (raises ``OSError``)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(os.fspath(path))
 
 
 def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Path]:
@@ -60,6 +70,12 @@ def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Pat
         if m and fnmatch.fnmatchcase(m["stem"], pattern) and pid_alive(int(m["pid"])) is False:
             out.append(p)
     return sorted(out)
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> None:
+    """Delete :func:`stale_temporaries` (``folder``, ``pattern``)."""
+    for left in stale_temporaries(folder, pattern):
+        left.unlink(missing_ok=True)
 
 
 def pid_alive(pid: int) -> bool | None:

@@ -224,8 +224,7 @@ def _cache_evaluator(key, ev) -> None:
     """Write the evaluator to the cache folder (atomically; a folder that cannot be written
     only means no cache) and keep the :data:`_MAX_CACHED_FILES` most recently used."""
     from lw_usd.hbspline import csr
-    from lw_usd.procs import stale_temporaries
-    from pipeline.common import atomic_path
+    from lw_usd.procs import atomic_path, remove_stale_temporaries
 
     path = _evaluator_file(key)
     if path is None:
@@ -238,8 +237,7 @@ def _cache_evaluator(key, ev) -> None:
                        key=lambda p: p.stat().st_mtime)
         for old in files[: max(0, len(files) - _MAX_CACHED_FILES)]:
             old.unlink(missing_ok=True)
-        for left in stale_temporaries(path.parent):     # of writers killed mid-write
-            left.unlink(missing_ok=True)
+        remove_stale_temporaries(path.parent)          # of writers killed mid-write
     except OSError:
         pass
 
@@ -756,10 +754,9 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
                else None, inline=data, topology=topology,
                provenance={"bakeKey": key, "form": args.form},
                xform_prims=[p.name for p in composed.head.parts])
-    from lw_usd.procs import stale_temporaries
+    from lw_usd.procs import remove_stale_temporaries
 
-    for left in stale_temporaries(out.parent, out.stem):     # the root layer of a killed bake
-        left.unlink(missing_ok=True)
+    remove_stale_temporaries(out.parent, out.stem)     # the root layer of a killed bake
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),
@@ -770,7 +767,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
 def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress):
     """Bake the chunks of a chunked shot that are missing or stale (run by the executor of
     ``args``); returns their files in frame order and how many were reused."""
-    from lw_usd.procs import stale_temporaries
+    from lw_usd.procs import remove_stale_temporaries
     from lw_usd.usd.shot_io import read_chunk_key
 
     key = spec.key
@@ -797,8 +794,7 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
     for stale in chunk_dir.glob("chunk_*.usdc"):
         if stale.name not in keep:
             stale.unlink()
-    for left in stale_temporaries(chunk_dir):     # chunks, manifest, skin of a killed bake
-        left.unlink(missing_ok=True)
+    remove_stale_temporaries(chunk_dir)     # chunks, manifest, skin of a killed bake
     return chunk_files, reused
 
 

@@ -132,10 +132,9 @@ def run_blendshapes(args) -> dict:
     report["seconds"]["write"] = round(time.perf_counter() - t0 - report["seconds"]["total"], 3)
     report["seconds"]["total"] = round(time.perf_counter() - t0, 3)
     if args.report:
-        from pipeline.common import atomic_path
+        from lw_usd.procs import write_text_atomically
 
-        with atomic_path(args.report) as tmp:
-            tmp.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+        write_text_atomically(args.report, json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report
 
 

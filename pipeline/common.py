@@ -14,9 +14,9 @@ from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "check_head_first", "warn_animation_elsewhere", "atomic_path",
-           "check_output", "output_lock", "Progress", "print_json", "keep_freed_memory",
-           "release_freed_memory", "cache_dir"]
+__all__ = ["make_parser", "check_head_first", "warn_animation_elsewhere", "check_output",
+           "output_lock", "Progress", "print_json", "keep_freed_memory", "release_freed_memory",
+           "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -115,21 +115,6 @@ def warn_animation_elsewhere(stage, anim_files, tool: str) -> None:
         shown = ", ".join(f"<{r}>" for r in roots[:3]) + (", ..." if len(roots) > 3 else "")
         sys.stderr.write(f"{tool}: warning: @{path}@ animates {shown}, not the head <{head}>: "
                          f"it moves nothing (write it with lw anim --head-prim {head})\n")
-
-
-@contextmanager
-def atomic_path(out: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside ``out``; rename it over ``out`` only on success."""
-    from lw_usd.procs import create_temporary
-
-    out = Path(out)
-    tmp = create_temporary(out, suffix)       # named with this pid: see stale_temporaries
-    try:
-        yield tmp
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _lock(fd: int) -> bool:

@@ -25,7 +25,7 @@ from lw_usd.errors import (
     UsdError,
     ValueOutOfRange,
 )
-from lw_usd.procs import stale_temporaries, temporary_path
+from lw_usd.procs import temporary_path
 from lw_usd.usd.schema import GENERATOR_KEY, SCHEMA_VERSION, TOOL_VERSION_KEY, VERSION_KEY
 
 __all__ = [
@@ -40,7 +40,6 @@ __all__ = [
     "make_stage",
     "save_stage",
     "pin_stage",
-    "stale_temporaries",
 ]
 
 PathOrStage = str | os.PathLike | Usd.Stage
