@@ -25,7 +25,7 @@ from pathlib import Path
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
-    check_head_first,
+    check_inputs,
     check_output,
     check_samples,
     keep_freed_memory,
@@ -33,7 +33,6 @@ from pipeline.common import (
     output_lock,
     print_json,
     release_freed_memory,
-    warn_animation_elsewhere,
 )
 
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
@@ -667,8 +666,7 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     from lw_usd.usd import read_head
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
-    check_head_first(stage, args.head, "lw bake HEAD [ANIM ...]")
-    warn_animation_elsewhere(stage, args.anims, "lw bake")
+    check_inputs(stage, args.head, args.anims, tool="lw bake", usage="lw bake HEAD [ANIM ...]")
     composed = _Composed(stage, head)
     del stage
     client = _dask_client(args.scheduler) if args.scheduler else None

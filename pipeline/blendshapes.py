@@ -22,12 +22,11 @@ import time
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
-    check_head_first,
+    check_inputs,
     check_output,
     check_samples,
     make_parser,
     print_json,
-    warn_animation_elsewhere,
 )
 
 __all__ = ["main", "run_blendshapes"]
@@ -105,8 +104,8 @@ def run_blendshapes(args) -> dict:
         check_output(args.report, inputs)
     stage = compose_layers([*args.anim, args.head])
     head = read_head(stage)
-    check_head_first(stage, args.head, "lw blendshapes HEAD --anim ANIM")
-    warn_animation_elsewhere(stage, args.anim, "lw blendshapes")
+    check_inputs(stage, args.head, args.anim, tool="lw blendshapes",
+                 usage="lw blendshapes HEAD --anim ANIM")
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),

@@ -14,9 +14,8 @@ from pathlib import Path
 
 from lw_usd.errors import OutputError, UsageError
 
-__all__ = ["make_parser", "check_head_first", "warn_animation_elsewhere", "check_output",
-           "output_lock", "Progress", "print_json", "keep_freed_memory", "release_freed_memory",
-           "cache_dir"]
+__all__ = ["make_parser", "check_inputs", "check_output", "output_lock", "Progress",
+           "print_json", "keep_freed_memory", "release_freed_memory", "cache_dir"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -89,28 +88,26 @@ def check_output(out: str | os.PathLike, inputs: list[str | os.PathLike] = (), *
     return out
 
 
-def check_head_first(stage, head_file: str | os.PathLike, usage: str) -> None:
-    """Refuse a head asset given as an animation layer (HEAD and ANIM swapped): the head's
-    default values would hide the animation's samples, giving a still face. ``stage``
-    composes the animation layers over ``head_file`` (``shot_io.compose_layers``)."""
+def check_inputs(stage, head_file: str | os.PathLike, anim_files, *, tool: str,
+                 usage: str) -> None:
+    """Checks of a stage composing the animation layers over ``head_file``
+    (``shot_io.compose_layers``) that USD's own cannot make:
+
+    - a head asset given as an animation layer (HEAD and ANIM swapped) is refused: the
+      head's default values would hide the animation's samples, giving a still face;
+    - an animation layer that animates prims none of which is the head (written for another
+      head prim path) moves nothing: said in one warning.
+    """
     from lw_usd.usd.head_read import find_head
-    from lw_usd.usd.shot_io import head_defined_elsewhere
+    from lw_usd.usd.shot_io import head_defined_elsewhere, layers_missing_the_head
 
     prim = find_head(stage)
+    head = prim.GetPath()
     layer = head_defined_elsewhere(stage, prim, head_file)
     if layer is not None:
         raise UsageError(f"@{head_file}@: defines no head, while @{layer.realPath}@, given as "
-                         f"an animation layer, defines <{prim.GetPath()}>: expected the head "
-                         f"asset first ({usage}); are the two swapped?")
-
-
-def warn_animation_elsewhere(stage, anim_files, tool: str) -> None:
-    """Say so when an animation layer animates prims none of which is the head (written for
-    another head prim path): its opinions move nothing, the face stays still."""
-    from lw_usd.usd.head_read import find_head
-    from lw_usd.usd.shot_io import layers_missing_the_head
-
-    head = find_head(stage).GetPath()
+                         f"an animation layer, defines <{head}>: expected the head asset "
+                         f"first ({usage}); are the two swapped?")
     for path, roots in layers_missing_the_head(anim_files, head):
         shown = ", ".join(f"<{r}>" for r in roots[:3]) + (", ..." if len(roots) > 3 else "")
         sys.stderr.write(f"{tool}: warning: @{path}@ animates {shown}, not the head <{head}>: "
