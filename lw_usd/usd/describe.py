@@ -57,6 +57,7 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
         versions = [layer.customLayerData.get(VERSION_KEY) for layer in stage.GetUsedLayers()]
         versions = [v for v in versions if isinstance(v, int)]
         ranged = stage.HasAuthoredTimeCodeRange()
+        root = dict(stage.GetRootLayer().customLayerData or {})
         return {
             "file": layer_label(stage.GetRootLayer()),
             "schemaVersion": max(versions) if versions else None,
@@ -67,18 +68,13 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
             "frameRange": [stage.GetStartTimeCode(), stage.GetEndTimeCode()] if ranged else None,
             "heads": [_describe_head(stage.GetPrimAtPath(p)) for p in find_heads(stage)],
             "animation": _describe_animation(stage),
-            "generator": _root_data(stage).get(GENERATOR_KEY),
-            "bake": _describe_bake(stage),
+            "generator": root.get(GENERATOR_KEY),
+            "bake": _describe_bake(stage, root),
         }
 
 
-def _root_data(stage: Usd.Stage) -> dict:
-    data = stage.GetRootLayer().customLayerData
-    return dict(data) if data else {}
-
-
-def _describe_bake(stage: Usd.Stage) -> dict | None:
-    data = _root_data(stage)
+def _describe_bake(stage: Usd.Stage, data: dict) -> dict | None:
+    """``data``: the root layer's custom data."""
     if data.get(GENERATOR_KEY) != "lw bake":
         return None
     head = stage.GetDefaultPrim()
