@@ -24,6 +24,6 @@ class Preload(WorkerPlugin):
     name = PLUGIN_NAME
 
     def setup(self, worker):
-        from pipeline.bake import _preload
+        from pipeline.executors import _preload
 
         _preload()

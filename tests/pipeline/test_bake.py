@@ -1,4 +1,5 @@
-"""``lw bake`` end to end: inline and chunked shots, resume, workers, determinism, safety."""
+"""``lw bake`` end to end: inline and chunked shots, resume, determinism, safety (the
+executors: test_bake_workers.py)."""
 
 from __future__ import annotations
 
@@ -6,12 +7,9 @@ import os
 
 import numpy as np
 import pytest
+from bake_helpers import bake_ok, tree_bytes
 
 from pipeline.cli import main
-
-
-def _bake(head, anim, out, *extra):
-    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet", *extra]) == 0
 
 
 def _points(path, t, prim="/Head/Skin", attr="points"):
@@ -30,17 +28,10 @@ def _world(path, t, prim):
     return np.array(UsdGeom.Xformable(stage.GetPrimAtPath(prim)).ComputeLocalToWorldTransform(t))
 
 
-def _tree_bytes(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes()
-            for p in sorted(folder.rglob("*")) if p.is_file() and p.suffix in (".usd", ".usdc",
-                                                                              ".usda")
-            and "shot" in p.as_posix()}
-
-
 def test_inline_and_chunked_shots_agree(small_shot_inputs, tmp_path):
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "one.usd")
-    _bake(head, anim, tmp_path / "many.usd", "--chunk", "3")
+    bake_ok(head, anim, tmp_path / "one.usd")
+    bake_ok(head, anim, tmp_path / "many.usd", "--chunk", "3")
     assert sorted(p.name for p in (tmp_path / "many.chunks").iterdir()) == [
         "chunk_000000_000002.usdc", "chunk_000003_000005.usdc", "chunk_000006_000006.usdc",
         "manifest.usda"]
@@ -62,7 +53,7 @@ def test_baked_points_equal_the_evaluator(small_shot_inputs, tmp_path):
     from lw_usd.usd import read_head
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "s.usd", "--chunk", "2")
+    bake_ok(head, anim, tmp_path / "s.usd", "--chunk", "2")
     ev = make_head_evaluator(read_head(head))
     perf = make_small_performance(7)
     acts = ev.activation_matrix(perf["muscles"], 7)
@@ -77,9 +68,9 @@ def test_validate_is_clean_on_shots(small_shot_inputs, tmp_path):
     from lw_usd.usd import validate_stage
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "a.usd")
-    _bake(head, anim, tmp_path / "b.usd", "--chunk", "4")
-    _bake(head, anim, tmp_path / "c.usd", "--form", "cage")
+    bake_ok(head, anim, tmp_path / "a.usd")
+    bake_ok(head, anim, tmp_path / "b.usd", "--chunk", "4")
+    bake_ok(head, anim, tmp_path / "c.usd", "--form", "cage")
     for name in ("a.usd", "b.usd", "c.usd"):
         errors = [f for f in validate_stage(tmp_path / name) if f.severity == "error"]
         assert not errors, [str(f) for f in errors]
@@ -89,7 +80,7 @@ def test_cage_form_is_the_finest_net(small_shot_inputs, tmp_path):
     from pxr import Usd, UsdGeom
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "c.usd", "--form", "cage")
+    bake_ok(head, anim, tmp_path / "c.usd", "--form", "cage")
     stage = Usd.Stage.Open(str(tmp_path / "c.usd"))
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Head/Skin"))
     assert mesh.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.catmullClark
@@ -102,10 +93,10 @@ def test_resume_recomputes_only_missing_or_damaged_chunks(small_shot_inputs, tmp
     head, anim = small_shot_inputs
     ref = tmp_path / "ref"
     ref.mkdir()
-    _bake(head, anim, ref / "shot.usd", "--chunk", "2")
+    bake_ok(head, anim, ref / "shot.usd", "--chunk", "2")
     out = tmp_path / "run"
     out.mkdir()
-    _bake(head, anim, out / "shot.usd", "--chunk", "2")
+    bake_ok(head, anim, out / "shot.usd", "--chunk", "2")
     chunks = sorted((out / "shot.chunks").glob("chunk_*.usdc"))
     chunks[0].unlink()                                           # killed before writing
     chunks[2].write_bytes(chunks[2].read_bytes()[:100])         # damaged
@@ -126,59 +117,7 @@ def test_resume_recomputes_only_missing_or_damaged_chunks(small_shot_inputs, tmp
     assert '"chunks_reused": 2' in summary
     assert not dead.exists() and live.exists()
     live.unlink()
-    assert _tree_bytes(ref) == _tree_bytes(out)
-
-
-def test_workers_and_determinism_give_identical_bytes(small_shot_inputs, tmp_path):
-    head, anim = small_shot_inputs
-    outs = []
-    for name, extra in (("w1", ()), ("w2", ("--workers", "2")), ("again", ())):
-        folder = tmp_path / name
-        folder.mkdir()
-        _bake(head, anim, folder / "shot.usd", "--chunk", "2", *extra)
-        outs.append(_tree_bytes(folder))
-    assert outs[0] == outs[1] == outs[2]
-
-
-def test_dask_local_cluster_gives_identical_bytes(small_shot_inputs, tmp_path):
-    distributed = pytest.importorskip("distributed")
-    head, anim = small_shot_inputs
-    (tmp_path / "local").mkdir()
-    (tmp_path / "dask").mkdir()
-    _bake(head, anim, tmp_path / "local" / "shot.usd", "--chunk", "3")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        _bake(head, anim, tmp_path / "dask" / "shot.usd", "--chunk", "3", "--scheduler",
-              cluster.scheduler_address)
-        with distributed.Client(cluster.scheduler_address) as client:   # preloaded on each
-            got = client.run(lambda dask_worker: (
-                "langwidere-preload" in dask_worker.plugins,
-                "lw_usd.usd.shot_io" in __import__("sys").modules))
-    assert _tree_bytes(tmp_path / "local") == _tree_bytes(tmp_path / "dask")
-    assert len(got) == 2 and set(got.values()) == {(True, True)}
-
-
-def test_dask_workers_that_cannot_bake_are_said_at_once(small_shot_inputs, tmp_path, capsys,
-                                                         monkeypatch):
-    """A worker that cannot import what a chunk needs fails the bake before any chunk, with
-    one line naming the scheduler (here a cluster in this process, whose import fails)."""
-    distributed = pytest.importorskip("distributed")
-    from pipeline import bake
-
-    def broken():
-        raise ImportError("No module named 'pxr'")
-
-    monkeypatch.setattr(bake, "_preload", broken)
-    head, anim = small_shot_inputs
-    out = tmp_path / "shot.usd"
-    with distributed.LocalCluster(n_workers=1, processes=False,
-                                  dashboard_address=None) as cluster:
-        assert main(["bake", str(head), str(anim), "-o", str(out), "--chunk", "3",
-                     "--scheduler", cluster.scheduler_address]) == 2
-    err = capsys.readouterr().err
-    assert "cannot bake: ImportError: No module named 'pxr'" in err
-    assert cluster.scheduler_address in err and len(err.strip().splitlines()) == 1
-    assert not out.exists() and not bake.chunk_folder(out).exists()
+    assert tree_bytes(ref) == tree_bytes(out)
 
 
 @pytest.mark.parametrize("extra, needle", [
@@ -239,7 +178,7 @@ def test_refuses_to_overwrite_an_input(small_shot_inputs, capsys):
 
 def test_frames_option_and_no_temp_files_left(small_shot_inputs, tmp_path):
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "s.usd", "--frames", "2:4", "--chunk", "2")
+    bake_ok(head, anim, tmp_path / "s.usd", "--frames", "2:4", "--chunk", "2")
     from pxr import Usd
 
     stage = Usd.Stage.Open(str(tmp_path / "s.usd"))
@@ -253,7 +192,7 @@ def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     from lw_usd.render import read_image
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "s.usd", "--chunk", "3")
+    bake_ok(head, anim, tmp_path / "s.usd", "--chunk", "3")
     assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"),
                  "--frames", "0:6:2", "--size", "64x64"]) == 0
     img = read_image(tmp_path / "p.png")
@@ -269,9 +208,9 @@ def test_frames_past_the_animation_are_baked_with_a_warning(small_shot_inputs, t
 
     head, anim = small_shot_inputs
     end = int(Sdf.Layer.FindOrOpen(str(anim)).endTimeCode)
-    _bake(head, anim, tmp_path / "s.usd", "--frames", f"{end - 1}:{end + 2}")
+    bake_ok(head, anim, tmp_path / "s.usd", "--frames", f"{end - 1}:{end + 2}")
     assert f"frames {end - 1}..{end + 2} reach past the animation's" in capsys.readouterr().err
-    _bake(head, anim, tmp_path / "t.usd", "--frames", f"0:{end}")
+    bake_ok(head, anim, tmp_path / "t.usd", "--frames", f"0:{end}")
     assert "warning" not in capsys.readouterr().err
 
 
@@ -279,7 +218,7 @@ def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_
                                                                      tmp_path, capsys):
     head, anim = small_shot_inputs
     shot = tmp_path / "s.usd"
-    _bake(head, anim, shot, "--frames", "0:5", "--chunk", "2")
+    bake_ok(head, anim, shot, "--frames", "0:5", "--chunk", "2")
     chunks = sorted((tmp_path / "s.chunks").glob("chunk_*.usdc"))
     chunks[1].unlink()                                   # frames 2..3
     chunks[2].write_bytes(b"not a crate file")           # frames 4..5
@@ -295,7 +234,7 @@ def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_
         assert f"lw preview: error: @{chunk}@: the value clip of frames" in capsys.readouterr().err
     assert not (tmp_path / "p.png").exists()
     assert main(["preview", str(shot), "-o", str(tmp_path / "p.png"), "--frames", "1"]) == 0
-    _bake(head, anim, shot, "--frames", "0:5", "--chunk", "2")      # the rerun mends it
+    bake_ok(head, anim, shot, "--frames", "0:5", "--chunk", "2")      # the rerun mends it
     assert main(["validate", str(shot)]) == 0
 
 
@@ -304,7 +243,7 @@ def test_usd_warnings_are_printed_once_each_after_the_command(small_shot_inputs,
     """pxr's C++ warnings (several lines each, straight to stderr) come out as one line each."""
     head, anim = small_shot_inputs
     shot = tmp_path / "s.usd"
-    _bake(head, anim, shot, "--frames", "0:3", "--chunk", "2")
+    bake_ok(head, anim, shot, "--frames", "0:3", "--chunk", "2")
     next((tmp_path / "s.chunks").glob("chunk_000002_*.usdc")).unlink()
     capfd.readouterr()
     assert main(["info", str(shot)]) == 0
@@ -324,7 +263,7 @@ def test_a_bake_at_another_density_authors_its_own_topology(small_shot_inputs, t
     head, anim = small_shot_inputs                           # the head: 3 samples per patch
     for chunk in ("1", "100"):                               # value clips, and inline
         shot = tmp_path / f"s{chunk}.usd"
-        _bake(head, anim, shot, "--samples", "5", "--chunk", chunk)
+        bake_ok(head, anim, shot, "--samples", "5", "--chunk", chunk)
         baked = Usd.Stage.Open(str(shot))
         mesh = UsdGeom.Mesh(baked.GetPrimAtPath("/Head/Skin"))
         n = (18 * 5) * (4 * 5)
@@ -336,7 +275,7 @@ def test_a_bake_at_another_density_authors_its_own_topology(small_shot_inputs, t
         assert validate_stage(shot) == []
     # the validator sees a shot whose samples do not fit the topology it composes: 2 samples
     # per patch (288 points) under the asset's faces (648 points)
-    _bake(head, anim, tmp_path / "s2.usd", "--samples", "2")
+    bake_ok(head, anim, tmp_path / "s2.usd", "--samples", "2")
     stage = Usd.Stage.Open(str(tmp_path / "s2.usd"))
     asset_stage = Usd.Stage.Open(str(head))
     asset = UsdGeom.Mesh(asset_stage.GetPrimAtPath("/Head/Skin"))
@@ -360,7 +299,7 @@ def test_chunked_cage_and_other_density_shots_animate(small_shot_inputs, tmp_pat
         values = {}
         for chunk in ("2", "100"):
             shot = tmp_path / f"{extra[1]}_{chunk}.usd"
-            _bake(head, anim, shot, "--chunk", chunk, *extra)
+            bake_ok(head, anim, shot, "--chunk", chunk, *extra)
             stage = Usd.Stage.Open(str(shot))
             mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Head/Skin"))
             values[chunk] = [(np.asarray(mesh.GetPointsAttr().Get(t)),
@@ -373,7 +312,7 @@ def test_chunked_cage_and_other_density_shots_animate(small_shot_inputs, tmp_pat
             if nc is not None:
                 assert np.array_equal(np.asarray(nc), np.asarray(ni))
     assert (tmp_path / "cage_2.chunks" / "skin.usdc").is_file()
-    _bake(head, anim, tmp_path / "cage_2.usd", "--chunk", "2")     # the mesh again: gone
+    bake_ok(head, anim, tmp_path / "cage_2.usd", "--chunk", "2")     # the mesh again: gone
     assert not (tmp_path / "cage_2.chunks" / "skin.usdc").exists()
 
 
@@ -384,7 +323,7 @@ def test_preview_of_many_frames_reads_them_in_batches_alike(small_shot_inputs, t
     from pipeline import preview
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "s.usd")
+    bake_ok(head, anim, tmp_path / "s.usd")
     args = ["preview", str(tmp_path / "s.usd"), "--frames", "0:6", "--size", "32x32"]
     assert main([*args, "-o", str(tmp_path / "once.png")]) == 0
     monkeypatch.setattr(preview, "BATCH", 2)
@@ -394,7 +333,7 @@ def test_preview_of_many_frames_reads_them_in_batches_alike(small_shot_inputs, t
 
 def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, capsys):
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "s.usd", "--frames", "0:4")
+    bake_ok(head, anim, tmp_path / "s.usd", "--frames", "0:4")
     assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"),
                  "--frames", "3:9"]) == 2
     assert "--frames: 5, 6, 7, ... outside the frames of" in capsys.readouterr().err
@@ -403,112 +342,6 @@ def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, ca
                  "--frames", "0:4", "--size", "8192x8192"]) == 2   # 5 x 64 MP held at once
     assert "make a 320-megapixel sheet; expected at most 256" in capsys.readouterr().err
     assert not (tmp_path / "p.png").exists()
-
-
-def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
-    """The pool and this process claim chunks from one counter: a bake stopped with some
-    chunks done by either resumes to the same bytes."""
-    head, anim = small_shot_inputs
-    (tmp_path / "ref").mkdir()
-    (tmp_path / "run").mkdir()
-    _bake(head, anim, tmp_path / "ref" / "shot.usd", "--chunk", "1")
-    _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "2")
-    chunks = sorted((tmp_path / "run" / "shot.chunks").glob("chunk_*.usdc"))
-    for p in (chunks[0], chunks[-1], chunks[3]):   # whichever process made them
-        p.unlink()
-    _bake(head, anim, tmp_path / "run" / "shot.usd", "--chunk", "1", "--workers", "3")
-    assert _tree_bytes(tmp_path / "ref") == _tree_bytes(tmp_path / "run")
-
-
-def test_a_failing_parent_job_does_not_hang_the_pool(small_shot_inputs, tmp_path, monkeypatch):
-    """If this process cannot build the job it hands the pool, the workers are released (they
-    build their own) and the error reaches the caller."""
-    from pipeline import bake
-
-    head, anim = small_shot_inputs
-
-    def broken(*args, **kwargs):
-        raise RuntimeError("no job here")
-
-    monkeypatch.setattr(bake, "_job", broken)
-    args = bake._parser().parse_args([str(head), str(anim), "-o", str(tmp_path / "s.usd"),
-                                      "--chunk", "2", "--workers", "2", "--quiet"])
-    with pytest.raises(RuntimeError, match="no job here"):
-        bake.run_bake(args)
-
-
-def test_pool_processes_stop_when_the_bake_is_killed(tmp_path):
-    """kill -9 of ``lw bake --workers 2``: its pool process bakes no further chunks and exits
-    (a process pool's worker would otherwise go on claiming chunks, then wait forever)."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from usd_fixtures import make_small_head, make_small_performance
-
-    from lw_usd.usd import write_animation, write_head
-
-    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
-    write_head(make_small_head(samples_per_patch=6), head)
-    write_animation(make_small_performance(3000), anim)
-    chunks = tmp_path / "shot.chunks"
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
-                          str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "2",
-                          "--quiet"], stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 60
-        while len(list(chunks.glob("chunk_*.usdc"))) < 6:        # both processes at work
-            assert p.poll() is None and time.monotonic() < deadline, "bake ended too early"
-            time.sleep(0.05)
-    finally:
-        p.send_signal(signal.SIGKILL)
-        p.wait()
-    time.sleep(2.5)                           # the pool's watch notices within ~1 s
-    settled = len(list(chunks.glob("chunk_*.usdc")))
-    time.sleep(2.0)
-    assert len(list(chunks.glob("chunk_*.usdc"))) == settled < 600
-
-
-def test_sigterm_stops_a_bake_cleanly_and_the_rerun_finishes_it(tmp_path):
-    """SIGTERM (a farm preempting the job) of ``lw bake --workers 2``: it says 'terminated',
-    exits 143, leaves no temporary file, lock or shot, keeps the chunks written, and the
-    rerun reuses them."""
-    import json
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from usd_fixtures import make_small_head, make_small_performance
-
-    from lw_usd.usd import write_animation, write_head
-
-    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
-    write_head(make_small_head(samples_per_patch=6), head)
-    write_animation(make_small_performance(3000), anim)
-    chunks = tmp_path / "shot.chunks"
-    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
-           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "2", "--quiet"]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while len(list(chunks.glob("chunk_*.usdc"))) < 6:        # both processes at work
-            assert p.poll() is None and time.monotonic() < deadline, "bake ended too early"
-            time.sleep(0.05)
-        p.send_signal(signal.SIGTERM)
-        err = p.communicate(timeout=60)[1]
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 143 and err.strip().splitlines()[-1] == "lw bake: terminated"
-    left = sorted(x.name for x in tmp_path.rglob("*") if ".tmp" in x.name or "lock" in x.name)
-    assert left == [] and not (tmp_path / "shot.usd").exists()
-    written = len(list(chunks.glob("chunk_*.usdc")))
-    assert 6 <= written < 600
-    done = subprocess.run([*cmd[:-1], "--json"], capture_output=True, text=True, check=True)
-    summary = json.loads(done.stdout)
-    assert summary["chunks"] == 600 and summary["chunks_reused"] == written
 
 
 def test_compiled_kernels_and_numpy_bake_the_same_bytes(small_shot_inputs, tmp_path):
@@ -529,29 +362,8 @@ def test_compiled_kernels_and_numpy_bake_the_same_bytes(small_shot_inputs, tmp_p
         env = dict(os.environ, LW_KERNELS="1" if mode == "on" else "off")
         subprocess.run([sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
                         str(out), "--chunk", "3", "--quiet"], check=True, env=env)
-        shots[mode] = _tree_bytes(out.parent)
+        shots[mode] = tree_bytes(out.parent)
     assert len(shots["on"]) == 5 and shots["on"] == shots["off"]
-
-
-def test_a_pool_that_cannot_start_leaves_the_chunks_to_this_process(small_shot_inputs, tmp_path,
-                                                                    monkeypatch, capsys):
-    """The pool processes are started by a thread; when they cannot be (process limits), the
-    bake's own process bakes every chunk, says so once, and the shot is the same."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    head, anim = small_shot_inputs
-    for name in ("one", "two"):
-        (tmp_path / name).mkdir()
-    _bake(head, anim, tmp_path / "one" / "shot.usd", "--chunk", "3")
-
-    def refuse(self, *a, **k):
-        raise OSError("Resource temporarily unavailable")
-
-    monkeypatch.setattr(ProcessPoolExecutor, "submit", refuse)
-    _bake(head, anim, tmp_path / "two" / "shot.usd", "--chunk", "3", "--workers", "2")
-    err = capsys.readouterr().err
-    assert err.count("could not start the pool processes (Resource temporarily unavailable)") == 1
-    assert _tree_bytes(tmp_path / "one") == _tree_bytes(tmp_path / "two")
 
 
 def test_bake_help_names_its_environment():
@@ -559,26 +371,6 @@ def test_bake_help_names_its_environment():
 
     out = " ".join(bake._parser().format_help().split())
     assert "LW_CACHE_DIR=DIR" in out and "~/.cache/langwidere" in out and "LW_KERNELS=off" in out
-
-
-def test_the_fork_servers_preload_starts_no_pxr_threads():
-    """The fork server imports bake._PRELOAD, then forks the pool processes: none of it may
-    register our schema plugin (which starts pxr's worker threads, lost in a fork); numpy's
-    BLAS thread is the only other thread."""
-    import subprocess
-    import sys
-
-    from pipeline import bake
-
-    if not os.path.isdir("/proc/self/task"):
-        pytest.skip("needs /proc")
-    code = ("import os, sys, importlib\n"
-            f"for m in {bake._PRELOAD!r}: importlib.import_module(m)\n"
-            "print(len(os.listdir('/proc/self/task')), 'lw_usd.usd' in sys.modules)")
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True, env=env).stdout.split()
-    assert int(out[0]) <= 2 and out[1] == "False"
 
 
 def test_a_full_disk_is_one_short_line_and_leaves_nothing(small_shot_inputs, tmp_path,
@@ -684,8 +476,8 @@ def test_info_says_how_a_shot_was_baked(small_shot_inputs, tmp_path, capsys):
     from lw_usd.usd import describe_stage
 
     head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "c.usd", "--frames", "0:4", "--chunk", "2")
-    _bake(head, anim, tmp_path / "i.usd", "--frames", "1:3", "--form", "cage")
+    bake_ok(head, anim, tmp_path / "c.usd", "--frames", "0:4", "--chunk", "2")
+    bake_ok(head, anim, tmp_path / "i.usd", "--frames", "1:3", "--form", "cage")
     c, i = describe_stage(tmp_path / "c.usd")["bake"], describe_stage(tmp_path / "i.usd")["bake"]
     assert (c["form"], c["frames"], c["chunks"]) == ("mesh", 5, 3)
     assert (i["form"], i["frames"], i["chunks"]) == ("cage", 3, 0)
@@ -698,36 +490,6 @@ def test_info_says_how_a_shot_was_baked(small_shot_inputs, tmp_path, capsys):
     assert main(["info", str(head)]) == 0
     out = capsys.readouterr().out
     assert "no frame range" in out and "written by lw_usd.usd.write_head" in out
-
-
-def test_a_pool_process_that_dies_leaves_its_chunks_to_the_bake(small_shot_inputs, tmp_path,
-                                                               package_env):
-    """A pool process killed (the OOM killer, kill -9) breaks the pool: the bake's own
-    process bakes every chunk not written yet, with one warning, and exits 0 with the bytes of
-    a one-worker bake. Here the pool processes die before reading the job the bake hands
-    them, which also hung the process at exit (the queue's feeder thread writing the job into
-    a pipe nobody read). In a subprocess: its pool processes are forks of it (monkeypatched)."""
-    import subprocess
-    import sys
-
-    head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "ref.usd", "--chunk", "2")
-    code = ("import os, sys\n"
-            "from pipeline import bake\n"
-            "from pipeline.cli import main\n"
-            "bake._start_method = lambda: 'fork'\n"
-            "bake._preload = lambda: os._exit(1)      # every pool process dies at start\n"
-            "sys.exit(main(sys.argv[1:]))\n")
-    run = subprocess.run([sys.executable, "-c", code, "bake", str(head), str(anim), "-o",
-                          str(tmp_path / "shot.usd"), "--chunk", "2", "--workers", "3",
-                          "--quiet"], capture_output=True, text=True, timeout=120,
-                         cwd=tmp_path, env=package_env)
-    assert run.returncode == 0, run.stderr
-    assert len(run.stderr.strip().splitlines()) == 1, run.stderr
-    (line,) = run.stderr.strip().splitlines()
-    assert line.startswith("lw bake: warning: a pool process ended abruptly")
-    ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
-    assert {p.name: p.read_bytes() for p in (tmp_path / "shot.chunks").iterdir()} == ref
 
 
 def test_a_head_given_as_an_animation_layer_is_refused(small_shot_inputs, tmp_path, capsys):
@@ -749,7 +511,7 @@ def test_a_head_given_as_an_animation_layer_is_refused(small_shot_inputs, tmp_pa
     ref.write_text('#usda 1.0\n(\n    defaultPrim = "Head"\n)\n\n'
                    'def "Head" (\n    prepend references = @./head.usda@\n)\n{\n}\n')
     for h in (wrap, ref):
-        _bake(h, anim, out / f"{h.stem}.usd", "--frames", "0:1")
+        bake_ok(h, anim, out / f"{h.stem}.usd", "--frames", "0:1")
 
 
 def test_a_file_system_without_locks_bakes_with_one_warning(small_shot_inputs, tmp_path,
@@ -792,20 +554,6 @@ def test_a_file_where_the_chunk_folder_goes_is_one_line(small_shot_inputs, tmp_p
     assert not (tmp_path / "s.usd").exists()
 
 
-def test_spawned_pool_processes_bake_the_same_bytes(small_shot_inputs, tmp_path, monkeypatch):
-    """Where pool processes are spawned, not forked (macOS, Windows), they import everything
-    themselves and get the job pickled: the same bytes as a one-worker bake."""
-    from pipeline import bake
-
-    head, anim = small_shot_inputs
-    _bake(head, anim, tmp_path / "ref.usd", "--chunk", "1")
-    monkeypatch.setattr(bake, "_start_method", lambda: "spawn")
-    _bake(head, anim, tmp_path / "sp.usd", "--chunk", "1", "--workers", "3")
-    ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
-    assert {p.name: p.read_bytes() for p in (tmp_path / "sp.chunks").iterdir()} == ref
-    assert len(ref) == 8
-
-
 def test_an_animation_of_another_prim_is_said(small_shot_inputs, tmp_path, capsys):
     """An animation layer written for another head prim path moves nothing: the bake says so
     once, naming the layer, the prims it animates and the head."""
@@ -817,8 +565,8 @@ def test_an_animation_of_another_prim_is_said(small_shot_inputs, tmp_path, capsy
     other = tmp_path / "other.usda"
     write_animation(make_small_performance(3), other, head_prim="/Other")
     capsys.readouterr()
-    _bake(head, other, tmp_path / "s.usd")
+    bake_ok(head, other, tmp_path / "s.usd")
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert f"@{other}@ animates </Other>, not the head </Head>" in line
-    _bake(head, anim, tmp_path / "t.usd")
+    bake_ok(head, anim, tmp_path / "t.usd")
     assert capsys.readouterr().err == ""

@@ -6,14 +6,10 @@ import os
 from pathlib import Path
 
 import pytest
+from bake_helpers import bake_ok
 
 from pipeline import bake
-from pipeline.cli import main
 from pipeline.common import cache_dir
-
-
-def _bake(head, anim, out, *extra):
-    assert main(["bake", str(head), str(anim), "-o", str(out), "--quiet", *extra]) == 0
 
 
 def _fresh() -> None:
@@ -51,11 +47,11 @@ def test_a_cached_evaluator_bakes_the_same_bytes(small_shot_inputs, tmp_path, mo
 
     head, anim = small_shot_inputs
     _fresh()
-    _bake(head, anim, tmp_path / "plain.usd")                    # cache off (conftest)
+    bake_ok(head, anim, tmp_path / "plain.usd")                    # cache off (conftest)
     folder = tmp_path / "cache"
     monkeypatch.setenv("LW_CACHE_DIR", str(folder))
     _fresh()
-    _bake(head, anim, tmp_path / "first.usd")
+    bake_ok(head, anim, tmp_path / "first.usd")
     assert len(_files(folder)) == 1
     _fresh()
 
@@ -63,14 +59,14 @@ def test_a_cached_evaluator_bakes_the_same_bytes(small_shot_inputs, tmp_path, mo
         raise AssertionError("built an evaluator the cache holds")
 
     monkeypatch.setattr(evaluate, "make_head_evaluator", no_build)
-    _bake(head, anim, tmp_path / "second.usd")
+    bake_ok(head, anim, tmp_path / "second.usd")
     data = [(tmp_path / f"{n}.usd").read_bytes() for n in ("plain", "first", "second")]
     assert data[0] == data[1] == data[2]
     # another density is another evaluator
     monkeypatch.undo()
     monkeypatch.setenv("LW_CACHE_DIR", str(folder))
     _fresh()
-    _bake(head, anim, tmp_path / "dense.usd", "--samples", "4")
+    bake_ok(head, anim, tmp_path / "dense.usd", "--samples", "4")
     assert len(_files(folder)) == 2
 
 
@@ -80,11 +76,11 @@ def test_a_damaged_cache_file_is_rebuilt_and_an_unusable_folder_ignored(small_sh
     folder = tmp_path / "cache"
     monkeypatch.setenv("LW_CACHE_DIR", str(folder))
     _fresh()
-    _bake(head, anim, tmp_path / "a.usd")
+    bake_ok(head, anim, tmp_path / "a.usd")
     (path,) = _files(folder)
     path.write_bytes(path.read_bytes()[:1000])                   # truncated
     _fresh()
-    _bake(head, anim, tmp_path / "b.usd")
+    bake_ok(head, anim, tmp_path / "b.usd")
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
     assert path.stat().st_size > 1000                            # rewritten whole
     assert not [p for p in (folder / "evaluators").iterdir() if ".tmp" in p.name]
@@ -92,7 +88,7 @@ def test_a_damaged_cache_file_is_rebuilt_and_an_unusable_folder_ignored(small_sh
     blocked.write_text("")
     monkeypatch.setenv("LW_CACHE_DIR", str(blocked))
     _fresh()
-    _bake(head, anim, tmp_path / "c.usd")
+    bake_ok(head, anim, tmp_path / "c.usd")
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "c.usd").read_bytes()
 
 
@@ -102,12 +98,12 @@ def test_the_cache_keeps_the_most_recently_used(small_shot_inputs, tmp_path, mon
     monkeypatch.setenv("LW_CACHE_DIR", str(folder))
     monkeypatch.setattr(bake, "_MAX_CACHED_FILES", 2)
     _fresh()
-    _bake(head, anim, tmp_path / "a.usd")
+    bake_ok(head, anim, tmp_path / "a.usd")
     (kept,) = _files(folder)
     os.utime(kept, (1, 1))                                       # long unused
     for s in ("4", "5"):
         _fresh()
-        _bake(head, anim, tmp_path / f"s{s}.usd", "--samples", s)
+        bake_ok(head, anim, tmp_path / f"s{s}.usd", "--samples", s)
     names = _files(folder)
     assert len(names) == 2 and kept not in names
     # the temporary file of a writer killed mid-write goes, a live writer's stays
@@ -121,7 +117,7 @@ def test_the_cache_keeps_the_most_recently_used(small_shot_inputs, tmp_path, mon
     old.write_bytes(b"x")
     live.write_bytes(b"x")
     _fresh()
-    _bake(head, anim, tmp_path / "s6.usd", "--samples", "6")
+    bake_ok(head, anim, tmp_path / "s6.usd", "--samples", "6")
     assert not old.exists() and live.exists()
 
 
@@ -156,7 +152,7 @@ def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypat
     folder = tmp_path / "cache"
     monkeypatch.setenv("LW_CACHE_DIR", str(folder))
     _fresh()
-    _bake(head, anim, tmp_path / "a.usd")
+    bake_ok(head, anim, tmp_path / "a.usd")
 
     def refuse(*a, **k):
         raise PermissionError(13, "Permission denied")
@@ -165,7 +161,7 @@ def test_a_read_only_cache_folder_is_read(small_shot_inputs, tmp_path, monkeypat
     monkeypatch.setattr(evaluate, "make_head_evaluator",
                         lambda *a, **k: pytest.fail("built an evaluator the cache holds"))
     _fresh()
-    _bake(head, anim, tmp_path / "b.usd")
+    bake_ok(head, anim, tmp_path / "b.usd")
     assert (tmp_path / "a.usd").read_bytes() == (tmp_path / "b.usd").read_bytes()
 
 
