@@ -45,6 +45,10 @@ _EYE_WEIGHT = 3.0  # and the eye sockets
 _EAR_WEIGHT = 3.0  # and the ears (within 3.2 cm of their centres)
 _EAR_CENTER = np.array([7.0, 4.2, -1.4])  # |x|, y, z of the ears, cm
 _RIM_WEIGHT = 2.0  # so does the rounded neck base, which folds easily
+#: v range of the neck base (the bust's cut and the start of the throat) that keeps only its
+#: level-0..2 shape: the detail levels' offsets there are dropped after the fit
+_PLAIN_NECK_V = (2.7, 3.45)
+_DETAIL_FROM = 3
 _EYE_CLEARANCE = 0.04  # cm between an eyeball and the skin
 _TEETH_CLEARANCE = 0.05  # cm between the teeth and the skin
 _TEETH_SETBACK = (0.0, 0.2, 0.4, 0.6, 0.8)  # cm behind the default arch front, tried in turn
@@ -96,6 +100,25 @@ def _close_lips(hs: HierarchicalSurface, *, gap: float = 0.07, level: int = 2,
     return hs
 
 
+def _drop_neck_detail(hs: HierarchicalSurface) -> HierarchicalSurface:
+    """``hs`` without its detail-level offsets on the neck base (:data:`_PLAIN_NECK_V`).
+
+    The base turns 180 degrees within 0.2 of v, which levels 0-2 round off and only the
+    budgeted levels 3-4 could follow: the fit spent 568 of its 800 level-3 offsets and 104
+    of its 250 level-4 ones there, on a few columns at the front, which left a fin under the
+    chin and a seam down the front of the neck (and, one-sided, a 2.3 cm asymmetry). They
+    are dropped after the fit rather than kept out of it, so the rest of the face keeps the
+    offsets it is fitted with (kept out, their budget went to the lips and lids, whose
+    margins then moved off the eyelid landmarks and the lower lip pinched).
+    """
+    dense = [d.copy() for d in hs.dense_offsets()]
+    for k in range(_DETAIL_FROM, hs.levels):
+        nv = hs.grid_shape(k)[1]
+        v = np.arange(nv) * (shape.NV / nv)          # column j sits at v = j h
+        dense[k][:, (v >= _PLAIN_NECK_V[0]) & (v <= _PLAIN_NECK_V[1])] = 0.0
+    return hs.with_dense_offsets(dense)
+
+
 def fit_default_surface() -> tuple[HierarchicalSurface, HeadFitReport]:
     """Fit the default head surface to the target shape (about a second)."""
     uv = _sample_uv(_FIT_PER_PATCH)
@@ -113,8 +136,8 @@ def fit_default_surface() -> tuple[HierarchicalSurface, HeadFitReport]:
     # back under the lids and needs tangential freedom
     hs, report = fit_head_surface(uv, fine, coarse_points=coarse, weights=weights,
                                   budgets=FIT_BUDGETS, smoothing=_FIT_SMOOTHING, tangential=eyes,
-                                  plane_from=3, base_smoothing=0.05)
-    hs = _close_lips(hs)
+                                  plane_from=_DETAIL_FROM, base_smoothing=0.05)
+    hs = _close_lips(_drop_neck_detail(hs))
     offsets = tuple(hs.offset_count(k) for k in range(hs.levels))
     return hs, HeadFitReport(report.rms_error, report.max_normal_error, offsets)
 

@@ -26,6 +26,6 @@ def test_age_writes_an_aged_head(tmp_path, capsys):
                  "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["age"] == 80.0 and summary["variant"] == "default"
-    assert 2490 < summary["offsets"] <= 2500 + 600
+    assert 1818 < summary["offsets"] <= 1818 + 600      # the default head's, plus wrinkles
     head = read_head(out)
     assert head.name == "default_age80" and len(head.muscles) == summary["muscles"]

@@ -160,6 +160,25 @@ def test_offsets_economy(head):
         assert hs.offset_count(k) <= max(budget, 0)
 
 
+def test_neck_base_keeps_its_level_2_shape_and_is_symmetric(head):
+    """The detail levels carry no offsets on the neck base, where they made a fin under the
+    chin and a seam down the neck on one side only (2.3 cm of left-right asymmetry)."""
+    hs = head.surface
+    lo, hi = build._PLAIN_NECK_V
+    for k in range(build._DETAIL_FROM, hs.levels):
+        nv = hs.grid_shape(k)[1]
+        v = np.arange(nv) * (shape.NV / nv)
+        neck = np.linalg.norm(hs.dense_offsets()[k][:, (v >= lo) & (v <= hi)], axis=-1)
+        assert not neck.any(), f"level {k} has offsets on the neck base"
+    net = push_down(make_operators(hs))[-1]
+    nu, nv = hs.grid_shape(hs.levels - 1)
+    x = net.reshape(nu, nv, 3)
+    mirrored = x[-np.arange(nu) % nu] * [-1.0, 1.0, 1.0]    # vertex i mirrors to -i
+    v = np.arange(nv) * (shape.NV / nv)
+    band = (v > 2.5) & (v < 3.5)
+    assert np.abs(mirrored - x)[:, band].max() < 0.01
+
+
 def test_landmarks_anatomy(head):
     assert set(head.landmarks) == set(LANDMARK_NAMES)
     p = lm(head)
