@@ -120,7 +120,11 @@ def _drop_neck_detail(hs: HierarchicalSurface) -> HierarchicalSurface:
 
 
 def fit_default_surface() -> tuple[HierarchicalSurface, HeadFitReport]:
-    """Fit the default head surface to the target shape (about a second)."""
+    """Fit the default head surface to the target shape (about three seconds).
+
+    The report's residuals are the fit's, level by level; its offset counts are the
+    surface's, after the neck base's detail is dropped and the lips are closed.
+    """
     uv = _sample_uv(_FIT_PER_PATCH)
     fine, coarse = shape.sample_target_pair(uv)
     v = uv[:, 1]
