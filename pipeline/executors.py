@@ -186,10 +186,36 @@ class _Starter(threading.Thread):
 _POOL: dict = {}
 
 
+class _PoolTerminated(BaseException):
+    """SIGTERM in a pool process that is writing a chunk (see :func:`_on_sigterm`)."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    """A pool process's SIGTERM (a farm stopping the bake's whole process group): while it
+    writes a chunk, unwind it, so the chunk's temporary file goes (the writers remove theirs
+    on the way out), then die of the signal as the default would (:func:`_pool_loop`); idle,
+    die at once."""
+    if _POOL.get("busy"):
+        raise _PoolTerminated
+    _die_of(signum)
+
+
+def _die_of(signum: int) -> None:
+    import signal
+
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+    os._exit(128 + signum)          # should the signal not have ended it yet
+
+
 def _pool_init(inbox, *shared) -> None:
     """Pool initializer: keep the shared counter, stop flag and results queue, then wait for
     the parent's job (see :func:`executor`)."""
+    import signal
+
     _POOL["shared"] = shared
+    if hasattr(signal, "SIGTERM") and sys.platform != "win32":
+        signal.signal(signal.SIGTERM, _on_sigterm)
     _watch_owner(shared[3])
     _preload()                 # while the parent builds the job (else unpickling it imports)
     job = inbox.get() if inbox is not None else None
@@ -289,11 +315,21 @@ def _claim(shared, n: int) -> int | None:
 
 def _pool_loop(fn, jobs) -> int:
     """A pool process: bake chunks as they are claimed, report each written path."""
+    import signal
+
     shared = _POOL["shared"]
     n = 0
-    while (i := _claim(shared, len(jobs))) is not None:
-        shared[2].put((i, fn(*jobs[i])))
-        n += 1
+    try:
+        while (i := _claim(shared, len(jobs))) is not None:
+            _POOL["busy"] = True
+            path = fn(*jobs[i])
+            _POOL["busy"] = False
+            shared[2].put((i, path))
+            n += 1
+    except _PoolTerminated:
+        _die_of(signal.SIGTERM)
+    finally:
+        _POOL["busy"] = False
     return n
 
 

@@ -169,6 +169,74 @@ def test_sigterm_stops_a_bake_cleanly_and_the_rerun_finishes_it(tmp_path):
     assert summary["chunks"] == 600 and summary["chunks_reused"] == written
 
 
+@pytest.mark.skipif(not hasattr(os, "killpg"), reason="process groups are POSIX")
+def test_sigterm_of_the_process_group_stops_the_bake_cleanly(tmp_path):
+    """A farm stops a job by signalling its whole process group: the pool processes get
+    SIGTERM too. The bake says 'terminated', exits 143 and leaves no temporary file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from usd_fixtures import make_small_head, make_small_performance
+
+    from lw_usd.usd import write_animation, write_head
+
+    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
+    write_head(make_small_head(samples_per_patch=6), head)
+    write_animation(make_small_performance(3000), anim)
+    chunks = tmp_path / "shot.chunks"
+    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
+           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "3", "--quiet"]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(chunks.glob("chunk_*.usdc"))) < 9:        # all three at work
+            assert p.poll() is None and time.monotonic() < deadline, "bake ended too early"
+            time.sleep(0.05)
+        os.killpg(p.pid, signal.SIGTERM)
+        err = p.communicate(timeout=60)[1]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "lw bake: terminated"
+    left = sorted(x.name for x in tmp_path.rglob("*") if ".tmp" in x.name or "lock" in x.name)
+    assert left == [] and not (tmp_path / "shot.usd").exists()
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX signals")
+def test_a_pool_process_terminated_mid_chunk_removes_its_temporary_file(tmp_path):
+    """SIGTERM while a pool process writes a chunk: the write unwinds (its temporary file is
+    removed) and the process then dies of the signal, as a pool process killed outright
+    does. Before, it died at once and left the temporary file for the rerun to sweep."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(f"""
+        import multiprocessing as mp, os, signal, time
+        from pipeline import executors
+        from lw_usd.procs import atomic_path
+
+        def write(i):
+            with atomic_path({str(tmp_path / "chunk.usdc")!r}) as tmp:
+                tmp.write_bytes(b"half a chunk")
+                os.kill(os.getpid(), signal.SIGTERM)    # the farm stops the job here
+                time.sleep(5)
+                tmp.write_bytes(b"a whole chunk")
+
+        shared = (mp.Value("l", 0), mp.Value("b", 0), mp.Queue(), os.getpid())
+        executors._pool_init(None, *shared)
+        executors._pool_loop(write, [(0,)])
+        """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == -15, run.stderr          # died of SIGTERM
+    assert run.stderr == "" and sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_a_pool_that_cannot_start_leaves_the_chunks_to_this_process(small_shot_inputs, tmp_path,
                                                                     monkeypatch, capsys):
     """The pool processes are started by a thread; when they cannot be (process limits), the
