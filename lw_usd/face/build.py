@@ -48,7 +48,7 @@ _RIM_WEIGHT = 2.0  # so does the rounded neck base, which folds easily
 #: v range of the neck base (the bust's cut and the start of the throat) that keeps only its
 #: level-0..2 shape: the detail levels' offsets there are dropped after the fit
 _PLAIN_NECK_V = (2.7, 3.45)
-_DETAIL_FROM = 3
+_DETAIL_FROM = 3  # the first detail level (budgeted, fitted to the normal residual)
 _EYE_CLEARANCE = 0.04  # cm between an eyeball and the skin
 _TEETH_CLEARANCE = 0.05  # cm between the teeth and the skin
 _TEETH_SETBACK = (0.0, 0.2, 0.4, 0.6, 0.8)  # cm behind the default arch front, tried in turn
