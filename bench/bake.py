@@ -9,7 +9,8 @@ In one run:
 - with ``--memory``, the peak RSS of ``lw bake`` subprocesses for 1,000 and 10,000 frames
   (``--memory-samples`` vertices per patch, default 8).
 ``ratio_paired_median`` is the median over the runs of each bake's time over the floor
-measured right after it. Also the evaluation alone (``eval_ms_per_frame``: computing the
+measured right after it, ``workers2_speedup_paired_median`` the same for each 1-worker bake
+over the 2-worker bake after it. Also the evaluation alone (``eval_ms_per_frame``: computing the
 floor's arrays, no USD), the CPU time of this process for the 240-frame bake and the floor
 (``*_cpu_*``: less disturbed by other work on a shared machine than wall time) and the 1-minute
 load average at the start. Every other figure is the best of ``--repeat`` runs (default 2),
@@ -193,6 +194,10 @@ def main(argv=None) -> int:
             "workers2_speedup": round(t2400 / t2400w, 2),
             # the first pair alone: its 2-worker bake also started the fork server
             "workers2_speedup_first_pair": round(t2400s[0] / t2400ws[0], 2),
+            # each pair's 1-worker over 2-worker time (run one after the other), median: less
+            # swayed than the best-of figure by one slow or fast run on a shared machine
+            "workers2_speedup_paired_median": round(float(np.median(
+                np.divide(t2400s, t2400ws))), 2),
             "shot_240_mb": round(size / 2**20, 1),
             # CPU seconds of this process, all its threads (the machine is shared: CPU time is
             # less disturbed by other work than wall time)
