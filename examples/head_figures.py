@@ -2,7 +2,9 @@
 
     python examples/head_figures.py [-o docs/img]
 
-Writes ``head_views.png`` (front, three-quarter and profile with eyes and teeth),
+Writes ``head_param.png`` (isoparametric lines: blue ``u`` integer, orange ``v`` a multiple of
+0.25, green ``u = 0``, red the lip contact line ``v = 0``; front, profile, back and from
+below), ``head_views.png`` (front, three-quarter and profile with eyes and teeth),
 ``head_levels.png`` (the surface of levels 0..k, k = 0..4: each adds its offsets) and
 ``head_closeups.png`` (an eye, the closed lips, the jaw open 30 degrees, the mouth interior
 and the head pitched 20 degrees).
@@ -19,7 +21,7 @@ from lw_usd.face.bones import pose_parts
 from lw_usd.face.build import build_head
 from lw_usd.hbspline import make_operators, make_tessellation, push_down
 from lw_usd.muscles import make_muscle_rig
-from lw_usd.render import MeshDraw, bounds_of, contact_sheet, make_camera, render
+from lw_usd.render import MeshDraw, bounds_of, camera, contact_sheet, make_camera, render
 from lw_usd.render.image_io import write_image
 
 SKIN = (0.86, 0.70, 0.60)
@@ -47,6 +49,36 @@ def _draws(head, net, tess, jaw=0.0, neck=None, parts=True) -> list[MeshDraw]:
                                   counts=part.face_vertex_counts, colors=part.colors,
                                   name=part.name))
     return draws
+
+
+def _param_colors(tess) -> np.ndarray:
+    """Skin with the isoparametric lines of :func:`param` painted on (per vertex)."""
+    u, v = tess.st[:, 0] * 18.0, tess.st[:, 1] * 4.0
+    col = np.tile(np.asarray(SKIN, np.float32), (len(u), 1))
+    du = np.abs(u - np.round(u))
+    dv = np.abs(v * 4.0 - np.round(v * 4.0)) / 4.0
+    col[dv < 0.012] = (0.93, 0.62, 0.15)                        # v = k / 4
+    col[du < 0.03] = (0.2, 0.25, 0.8)                           # u integer
+    col[np.minimum(u, 18.0 - u) < 0.03] = (0.15, 0.65, 0.25)   # u = 0
+    col[np.minimum(v, 4.0 - v) < 0.012] = (0.85, 0.15, 0.15)   # v = 0, the lips' contact
+    return col
+
+
+def param(head, size: int) -> np.ndarray:
+    """The parameterization on the neutral skin (finer samples, so the lines are thin)."""
+    hs = head.surface
+    tess = make_tessellation(hs, 48)
+    pts, nrm = tess.points_and_normals(push_down(make_operators(hs))[-1])
+    draws = [MeshDraw(pts, tess.face_vertex_indices, counts=tess.face_vertex_counts,
+                      normals=nrm, colors=_param_colors(tess), name="skin")]
+    camera.VIEWS.setdefault("below", ((0.35, -0.8, 0.5), (0.0, 1.0, 0.0)))
+    box = bounds_of([pts])
+    chin = bounds_of([pts[pts[:, 1] < 1.0]])         # from below: the jaw and the neck
+    names = ("front", "profile", "back", "below")
+    tiles = [render(draws, make_camera(v, chin if v == "below" else box,
+                                       (size, int(size * 1.15)))) for v in names]
+    return contact_sheet(tiles, 4, labels=["FRONT", "PROFILE", "BACK", "FROM BELOW"],
+                         label_scale=1)
 
 
 def views(head, tess, size: int) -> np.ndarray:
@@ -102,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output)
     head = build_head()
     tess = make_tessellation(head.surface, SAMPLES)
-    for name, image in (("head_views.png", views(head, tess, args.size)),
+    for name, image in (("head_param.png", param(head, args.size * 3 // 4)),
+                        ("head_views.png", views(head, tess, args.size)),
                         ("head_levels.png", levels(head, tess, args.size * 13 // 20)),
                         ("head_closeups.png", closeups(head, tess, args.size * 4 // 5))):
         write_image(out / name, np.asarray(image))
