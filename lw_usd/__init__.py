@@ -9,7 +9,13 @@ import os
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "kernels_turned_off"]
+__all__ = ["MAX_FRAMES", "__version__", "kernels_turned_off"]
+
+#: Most frames one performance (``lw anim``) or shot (``lw bake``) may have: 11.6 hours at
+#: 24 fps; 100,000 frames compile in ~13 s to a 130 MB layer and, for the default head, bake
+#: to 44 GB of points.
+#: More is a typo (``--duration 1e7``, ``--frames 0:99999999``), or a take to split.
+MAX_FRAMES = 1_000_000
 
 
 def kernels_turned_off() -> bool:

@@ -313,8 +313,54 @@ def _frame_range(args, rng) -> tuple[int, int]:
             raise UsageError(f"--frames: expected A:B (integers), got {args.frames!r}") from None
         if last < first:
             raise UsageError(f"--frames: expected A <= B, got {args.frames!r}")
-        return first, last
-    return (rng[0], rng[1]) if rng else (0, 0)
+    else:
+        first, last = (rng[0], rng[1]) if rng else (0, 0)
+    from lw_usd import MAX_FRAMES
+
+    n = last - first + 1
+    if n > MAX_FRAMES:          # as lw anim: a typo in --frames would bake for days
+        what = "--frames" if args.frames else "the animation's frame range"
+        raise UsageError(f"{what}: {first}..{last} is {n:,} frames; expected at most "
+                         f"{MAX_FRAMES:,}: split a take that long into several shots")
+    return first, last
+
+
+def _bytes_per_frame(head, form: str, samples: int | None) -> int:
+    """What one frame of a shot adds to its files, roughly: the skin's float32 points (and
+    normals, for a mesh), its extent and the parts' 4x4 transforms."""
+    hs = head.surface
+    if form == "cage":
+        nu, nv = hs.grid_shape(hs.levels - 1)
+        per_point = 12
+    else:
+        s = samples or head.samples_per_patch
+        nu, nv = hs.patch_dims[0] * s, hs.patch_dims[1] * s
+        per_point = 24
+    return nu * nv * per_point + 24 + 128 * len(head.parts)
+
+
+def _warn_if_short_of_space(folder: Path, frames: int, per_frame: int) -> None:
+    """One warning when the frames still to bake look bigger than the free space (not an
+    error: a shot that holds still takes less, as the crate files share identical arrays; a
+    bake that does run out stops with 'no space left on device')."""
+    import shutil
+
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return
+    need = frames * per_frame
+    if need > free:
+        sys.stderr.write(f"lw bake: warning: {frames:,} frames may take up to about "
+                         f"{_size(need)}, and {folder} has {_size(free)} free\n")
+
+
+def _size(n: float) -> str:
+    if n >= 2**30:
+        return f"{n / 2**30:.1f} GB"
+    if n >= 2**20:
+        return f"{n / 2**20:.0f} MB"
+    return f"{n / 2**10:.0f} KB"
 
 
 def run_bake(args) -> dict:
@@ -402,7 +448,9 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     progress = Progress(n_frames, quiet=args.quiet, label="bake ")
     reused = 0
     inline = len(chunks) == 1
+    per_frame = _bytes_per_frame(composed.head, args.form, args.samples)
     if inline:
+        _warn_if_short_of_space(out.parent, n_frames, per_frame)
         composed.job(spec)                # this process evaluates: reuse the composed stage
         data = compute_chunk(spec, first, last, progress)
         chunk_files: list[Path] = []
@@ -418,7 +466,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
                               f"({exc.strerror or exc})") from None
         try:
             chunk_files, reused = _bake_chunks(args, spec, chunks, chunk_dir, client, composed,
-                                               progress)
+                                               progress, per_frame)
         except BaseException:
             if made and not any(chunk_dir.iterdir()):   # a bake that wrote nothing leaves
                 chunk_dir.rmdir()                        # no empty folder behind
@@ -449,9 +497,11 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
             "frames_per_second": round(n_frames / dt, 2) if dt > 0 else None}
 
 
-def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress):
+def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress,
+                 per_frame: int):
     """Bake the chunks of a chunked shot that are missing or stale (run by the executor of
-    ``args``); returns their files in frame order and how many were reused."""
+    ``args``); returns their files in frame order and how many were reused. ``per_frame``:
+    bytes a frame takes, roughly (:func:`_bytes_per_frame`)."""
     from lw_usd.procs import remove_stale_temporaries
     from lw_usd.usd.shot_io import read_chunk_key
 
@@ -464,6 +514,8 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
             progress.update(b - a + 1)
         else:
             todo.append((spec, a, b))
+    if todo:
+        _warn_if_short_of_space(chunk_dir, sum(b - a + 1 for _, a, b in todo), per_frame)
     make_job = None
     if client is None and todo:       # this process or its pool evaluates: reuse the stage
         def make_job():

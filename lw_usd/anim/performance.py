@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lw_usd import MAX_FRAMES
 from lw_usd.anim.channels import MUSCLE_NAMES
 from lw_usd.errors import AnimationError
 
@@ -69,9 +70,6 @@ class Performance:
         return np.stack([self.muscles[n] for n in names], axis=1)
 
 
-#: Most frames one performance may have (11.6 hours at 24 fps; 100,000 frames compile in ~13 s
-#: to a 130 MB layer): more is a typo (``--duration 1e7``), or a take to split.
-MAX_FRAMES = 1_000_000
 
 
 def make_frames(fps: float, *, duration: float | None = None,

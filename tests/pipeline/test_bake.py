@@ -214,6 +214,40 @@ def test_frames_past_the_animation_are_baked_with_a_warning(small_shot_inputs, t
     assert "warning" not in capsys.readouterr().err
 
 
+def test_a_frame_range_of_more_than_a_million_frames_is_refused(small_shot_inputs, tmp_path,
+                                                                  capsys):
+    """A typo in --frames (0:99999999) would bake for days: refused, as lw anim refuses such a
+    take, before any work."""
+    head, anim = small_shot_inputs
+    out = tmp_path / "s.usd"
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--frames", "0:99999999"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "lw bake: error: --frames: 0..99999999 is 100,000,000 frames; expected at most "
+        "1,000,000: split a take that long into several shots")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.usda", "head.usda"]
+
+
+@pytest.mark.parametrize("chunk", ["100", "2"])
+def test_a_bake_bigger_than_the_free_space_is_warned_of(small_shot_inputs, tmp_path, capsys,
+                                                        monkeypatch, chunk):
+    """When the frames to bake look bigger than the free space, one warning says so first
+    (inline and chunked); the bake goes on (a shot that holds still takes less)."""
+    import shutil
+    from collections import namedtuple
+
+    head, anim = small_shot_inputs
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**6, 10**6 - 5000, 5000))
+    bake_ok(head, anim, tmp_path / "s.usd", "--frames", "0:5", "--chunk", chunk)
+    err = capsys.readouterr().err
+    assert err.count("warning") == 1
+    assert "lw bake: warning: 6 frames may take up to about " in err
+    assert "has 5 KB free" in err
+    monkeypatch.undo()
+    bake_ok(head, anim, tmp_path / "t.usd", "--frames", "0:5", "--chunk", chunk)
+    assert "warning" not in capsys.readouterr().err
+
+
 def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_inputs,
                                                                      tmp_path, capsys):
     head, anim = small_shot_inputs
