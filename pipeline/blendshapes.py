@@ -96,8 +96,8 @@ def run_blendshapes(args) -> dict:
     check_samples(args.samples)
     if not args.tolerance > 0:
         raise UsageError(f"--tolerance: expected a length > 0 cm, got {args.tolerance}")
-    if args.smoothing < 0:
-        raise UsageError(f"--smoothing: expected >= 0, got {args.smoothing}")
+    if not 0 <= args.smoothing < float("inf"):
+        raise UsageError(f"--smoothing: expected a number >= 0, got {args.smoothing}")
     inputs = [args.head, *args.anim] + ([args.solve] if args.solve else [])
     out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     if args.report:
@@ -137,9 +137,23 @@ def run_blendshapes(args) -> dict:
     return report
 
 
+def _warn_over_tolerance(args, report: dict) -> None:
+    """One warning when the rig misses ``--tolerance`` (a user who sets one expects to hear;
+    and a shape set that cannot express the animation, e.g. visemes for blinks, misses it)."""
+    if report.get("within_tolerance", True):
+        return
+    n = report["correctives"]
+    why = ("correctives off" if args.correctives == "off" else
+           f"{n} corrective{'' if n == 1 else 's'} of --budget {args.budget}")
+    sys.stderr.write(f"lw blendshapes: warning: the rig's largest error, "
+                     f"{report['max_error_cm']:.4f} cm, is over --tolerance {args.tolerance:g} cm "
+                     f"({why})\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     report = run_blendshapes(args)
+    _warn_over_tolerance(args, report)
     summary = {k: v for k, v in report.items()
                if k not in ("with_correctives", "without_correctives")}
     if args.json:

@@ -162,6 +162,8 @@ def test_solve_from_a_point_cache(files, tmp_path):
     (["--set", "blender"], "invalid choice"),
     (["--corrective-inbetweens", "3"], "invalid choice"),
     (["--solve", "nope.usd"], "--anim and --solve"),
+    (["--smoothing", "nan"], "--smoothing"),
+    (["--smoothing", "-1"], "--smoothing"),
 ])
 def test_user_errors_exit_2(files, capsys, extra, needle):
     d, _ = files
@@ -170,6 +172,23 @@ def test_user_errors_exit_2(files, capsys, extra, needle):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_a_rig_over_the_tolerance_is_warned_of(files, capsys):
+    """A rig whose largest error is over --tolerance says so in one warning (with the
+    correctives it used); within it, nothing is said."""
+    d, _ = files
+    args = [str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o", str(d / "t.usd"),
+            "--quiet"]
+    assert blendshapes.main([*args, "--correctives", "off", "--tolerance", "1e-6"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("lw blendshapes: warning: the rig's largest "
+                                               "error, ")
+    assert err[0].endswith(" cm, is over --tolerance 1e-06 cm (correctives off)")
+    assert blendshapes.main([*args, "--tolerance", "1e-6", "--budget", "1"]) == 0
+    assert capsys.readouterr().err.strip().endswith("(1 corrective of --budget 1)")
+    assert blendshapes.main(args) == 0
+    assert capsys.readouterr().err == ""
 
 
 def test_missing_head_exit_2(tmp_path, capsys):
