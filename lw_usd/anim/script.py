@@ -28,6 +28,7 @@ error is an :class:`~lw_usd.errors.AnimationError` naming ``@file@``, the key pa
 from __future__ import annotations
 
 import json
+import math
 import os
 import tomllib
 import warnings
@@ -82,7 +83,9 @@ def load_script(source: str | Path | Mapping) -> tuple[dict, str, Path]:
     base_dir : Path  directory relative paths in the script refer to
     """
     if isinstance(source, Mapping):
-        return dict(source), "@<dict>@", Path.cwd()
+        doc = dict(source)
+        _check_finite(doc, "", "@<dict>@")
+        return doc, "@<dict>@", Path.cwd()
     path = Path(source)
     where = f"@{path}@"
     try:
@@ -103,7 +106,21 @@ def load_script(source: str | Path | Mapping) -> tuple[dict, str, Path]:
             raise AnimationError(f"{where}: expected TOML, got {exc}") from None
     if not isinstance(doc, dict):
         raise AnimationError(f"{where}: expected a table at the top level, got {_kind(doc)}")
+    _check_finite(doc, "", where)
     return doc, where, path.parent
+
+
+def _check_finite(node, path: str, where: str) -> None:
+    """Every number of a script is finite (TOML and Python's JSON read ``nan`` and ``inf``,
+    which no key means): else an error naming the key, e.g. ``speech.start``."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_finite(v, f"{path}.{k}" if path else str(k), where)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _check_finite(v, f"{path}[{i}]", where)
+    elif isinstance(node, float) and not math.isfinite(node):
+        raise AnimationError(f"{where}: {path}: expected a finite number, got {node}")
 
 
 def _kind(v) -> str:

@@ -155,6 +155,12 @@ ERRORS = [
     ({**BASE, "audio": {"offset": 1}}, r"audio: expected", "audio without path"),
     ({**BASE, "track": [{"channel": "au:99", "keys": [[0, 1]]}]},
      r"channel 'au:99': expected an AU of the table", "AU unknown to the resolver"),
+    # JSON (and TOML) read nan and inf: a key that took one used to fail deep inside (a
+    # ValueError traceback from speech.start = nan) or name the track it fed, not the key
+    ({**BASE, "speech": {"text": "hi", "start": float("nan")}},
+     r"speech\.start: expected a finite number, got nan", "nan"),
+    ({**BASE, "track": [{"channel": "jaw", "keys": [[0, 0], [float("inf"), 1]]}]},
+     r"track\[0\]\.keys\[1\]\[0\]: expected a finite number, got inf", "inf"),
 ]
 
 
