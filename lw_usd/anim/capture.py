@@ -40,6 +40,8 @@ class CaptureTake:
 
 
 _STD_FPS = (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 120.0)
+#: how far outside 0..1 a capture's weight may stray (tracker noise) before it is reported
+_WEIGHT_SLACK = 0.01
 
 
 def _timecode(text: str, where: str) -> tuple[float, float]:
@@ -48,7 +50,11 @@ def _timecode(text: str, where: str) -> tuple[float, float]:
     if len(parts) != 4:
         raise AnimationError(f"{where}: expected a timecode HH:MM:SS:FF.mmm, got {text!r}")
     h, m, s = (_num(p, where, "a timecode field") for p in parts[:3])
-    return h * 3600 + m * 60 + s, _num(parts[3], where, "a timecode frame")
+    fr = _num(parts[3], where, "a timecode frame")
+    if not (h >= 0 and 0 <= m < 60 and 0 <= s < 60 and fr >= 0):
+        raise AnimationError(f"{where}: expected a timecode HH:MM:SS:FF.mmm (minutes and "
+                             f"seconds 0..59), got {text!r}")
+    return h * 3600 + m * 60 + s, fr
 
 
 def read_arkit_csv(path: str | Path, *, fps: float | None = None, lost: str = "skip"
@@ -89,7 +95,7 @@ def read_arkit_csv(path: str | Path, *, fps: float | None = None, lost: str = "s
                              f"{' ...' if len(missing) > 5 else ''}")
     need = max(list(col_of.values()) + [0]) + 1
     order = [col_of[n] for n in ARKIT_NAMES]
-    secs, frs, weights, extras = [], [], [], {k: [] for k in extra_cols}
+    secs, frs, weights, extras, lines = [], [], [], {k: [] for k in extra_cols}, []
     n_lost = 0
     for no, row in enumerate(rows[1:], 2):
         if not row or not "".join(row).strip():
@@ -109,6 +115,7 @@ def read_arkit_csv(path: str | Path, *, fps: float | None = None, lost: str = "s
         secs.append(sec)
         frs.append(fr)
         weights.append(w)
+        lines.append(no)
         for k, v in ex.items():
             extras[k].append(v)
     if not weights:
@@ -122,7 +129,22 @@ def read_arkit_csv(path: str | Path, *, fps: float | None = None, lost: str = "s
         top = float(np.floor(fr_arr.max())) + 1.0
         fps = next((r for r in _STD_FPS if r >= top), top)
     t = np.asarray(secs) + fr_arr / fps
+    # a take running past midnight: its timecode starts again at 00:00:00
+    t = t + 86400.0 * np.concatenate([[0], np.cumsum(np.diff(t) < -43200.0)])
+    back = np.flatnonzero(np.diff(t) < 0)
+    if len(back):                 # a take's frames are read in time order; this is no take
+        i = int(back[0]) + 1
+        raise AnimationError(f"@{path}@:{lines[i]}: expected timecodes in increasing order, "
+                             f"got {rows[lines[i] - 1][0].strip()!r} after "
+                             f"{rows[lines[i - 1] - 1][0].strip()!r}")
     t = t - t[0]
-    return CaptureTake(t, ARKIT_NAMES, np.clip(np.asarray(weights, np.float64), 0.0, 1.0),
+    w = np.asarray(weights, np.float64)
+    out = (w < -_WEIGHT_SLACK) | (w > 1.0 + _WEIGHT_SLACK)
+    if out.any():
+        r, c = np.unravel_index(int(np.argmax(np.abs(w - 0.5) * out)), w.shape)
+        warnings.warn(f"@{path}@: {int(out.sum())} weight(s) outside 0..1 clamped (the "
+                      f"farthest: {w[r, c]:g} in {header[order[c]]!r}, line {lines[r]})",
+                      AnimationWarning, stacklevel=2)
+    return CaptureTake(t, ARKIT_NAMES, np.clip(w, 0.0, 1.0),
                        float(fps), {k: np.asarray(v, np.float64) for k, v in extras.items()},
                        str(path))

@@ -119,7 +119,8 @@ def _num(text, where: str, what: str = "a number") -> float:
     except (TypeError, ValueError):
         raise AnimationError(f"{where}: expected {what}, got {text!r}") from None
     if not math.isfinite(value):
-        raise AnimationError(f"{where}: expected a finite {what}, got {text!r}")
+        raise AnimationError(f"{where}: expected a finite {what.removeprefix('a ')}, "
+                             f"got {text!r}")
     return value
 
 

@@ -290,3 +290,38 @@ def test_csv_bad_timecode_names_the_line(tmp_path):
     write_csv(f, [arkit_row("00:00:00:00.000", np.zeros(52)), arkit_row("nonsense", np.zeros(52))])
     with pytest.raises(AnimationError, match=r"k\.csv@:3: expected a timecode"):
         read_arkit_csv(f)
+
+
+@pytest.mark.parametrize(("rows", "match"), [
+    (["00:00:00:00.000", "00:99:00:00.000"], r"k\.csv@:3: expected a timecode HH:MM:SS:FF\.mmm "
+                                             r"\(minutes and seconds 0\.\.59\)"),
+    (["00:00:01:00.000", "00:00:00:05.000"], r"k\.csv@:3: expected timecodes in increasing "
+                                             r"order, got '00:00:00:05\.000' after"),
+])
+def test_csv_timecodes_out_of_range_or_order_name_the_line(tmp_path, rows, match):
+    """A corrupt timecode (it used to change the take's frame rate estimate, 48 -> 120 fps),
+    or one going back (np.interp of the take would be garbage), names its line."""
+    f = tmp_path / "k.csv"
+    write_csv(f, [arkit_row(tc, np.zeros(52)) for tc in rows])
+    with pytest.raises(AnimationError, match=match):
+        read_arkit_csv(f)
+
+
+def test_csv_take_across_midnight(tmp_path):
+    f = tmp_path / "night.csv"
+    write_csv(f, [arkit_row(tc, np.zeros(52)) for tc in
+                  ("23:59:59:28.000", "23:59:59:29.000", "00:00:00:00.000", "00:00:00:01.000")])
+    take = read_arkit_csv(f, fps=30)
+    np.testing.assert_allclose(take.times, np.arange(4) / 30)
+
+
+def test_csv_weights_outside_0_1_are_clamped_with_one_warning(tmp_path):
+    w = np.zeros(52)
+    w[ARKIT_NAMES.index("jawOpen")] = 7.5
+    w[ARKIT_NAMES.index("eyeBlinkLeft")] = 1.004          # tracker noise: not reported
+    f = tmp_path / "k.csv"
+    write_csv(f, [arkit_row("00:00:00:00.000", np.zeros(52)), arkit_row("00:00:00:01.000", w)])
+    with pytest.warns(AnimationWarning, match=r"k\.csv@: 1 weight\(s\) outside 0\.\.1 clamped "
+                      r"\(the farthest: 7\.5 in 'JawOpen', line 3\)"):
+        take = read_arkit_csv(f, fps=30)
+    assert take.weights.max() == 1.0
