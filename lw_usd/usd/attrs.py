@@ -50,7 +50,11 @@ class Context:
     time: Usd.TimeCode = Usd.TimeCode.Default()
 
     def at(self, obj: Usd.Object | None, attr: str | None = None) -> str:
-        """``@file@ <prim>`` or ``@file@ <prim> "attr"`` for a prim or attribute."""
+        """``@file@ <prim>`` or ``@file@ <prim> "attr"`` for a prim or attribute (for a prim
+        and an attribute name: the file of the attribute's strongest opinion, where it has
+        one, not of the prim's; an animation layer's ``over`` is stronger than the head)."""
+        if attr is not None and isinstance(obj, Usd.Prim):
+            obj = _attr_or_prim(obj, attr)
         if obj is None:
             return where(file_label(self.stage))
         prim = obj.GetPrim() if isinstance(obj, Usd.Property) else obj

@@ -168,7 +168,7 @@ def _check_skin(ctx: Context, prim: Usd.Prim) -> Checks:
     if olv is not None and oij is not None and oval is not None:
         if not len(olv) == len(oij) == len(oval):
             yield from tally(fail(InconsistentDimensions(
-                f'{ctx.at(prim)} "lw:hbs:offsetLevels", "lw:hbs:offsetIndices", '
+                f'{ctx.at(prim, "lw:hbs:offsetLevels")}, "lw:hbs:offsetIndices", '
                 f'"lw:hbs:offsets": expected equal lengths, got {len(olv)}, {len(oij)}, '
                 f'{len(oval)}')))
         elif ok_dims and levels is not None and 1 <= levels <= MAX_LEVELS and len(olv):
@@ -183,7 +183,7 @@ def _check_skin(ctx: Context, prim: Usd.Prim) -> Checks:
                 if (counts > 1).any():
                     dup, times = uniq[counts > 1][0].tolist(), int(counts[counts > 1][0])
                     yield from tally(fail(InconsistentDimensions(
-                        f'{ctx.at(prim)} "lw:hbs:offsetIndices": expected each (level, i, j) '
+                        f'{ctx.at(prim, "lw:hbs:offsetIndices")}: expected each (level, i, j) '
                         f"once, got {dup} {times} times")))
     spp = yield from tally(read_attr(ctx, prim, "lw:hbs:samplesPerPatch"))
     yield from tally(check_range(ctx, prim, "lw:hbs:samplesPerPatch", spp, lo=1,
@@ -222,7 +222,7 @@ def _check_landmarks(ctx: Context, prim: Usd.Prim) -> Checks:
     if names is not None and len(set(names)) != len(names):
         dup = sorted(n for n in set(names) if names.count(n) > 1)
         yield from tally(fail(InconsistentDimensions(
-            f'{ctx.at(prim)} "lw:landmark:names": expected unique names, got {dup} twice')))
+            f'{ctx.at(prim, "lw:landmark:names")}: expected unique names, got {dup} twice')))
     if tally.count:
         return None
     return {n: uv[i].copy() for i, n in sorted(enumerate(names), key=lambda t: t[1])}
@@ -241,7 +241,7 @@ def _check_bones(ctx: Context, prim: Usd.Prim, grid) -> Checks:
     jaw_axis = yield from tally(read_attr(ctx, prim, "lw:bones:jawAxis"))
     if jaw_axis is not None and not np.linalg.norm(jaw_axis) > 0.0:
         yield from tally(fail(ValueOutOfRange(
-            f'{ctx.at(prim)} "lw:bones:jawAxis": expected a non-zero axis, '
+            f'{ctx.at(prim, "lw:bones:jawAxis")}: expected a non-zero axis, '
             f"got {jaw_axis.tolist()}")))
     jaw_forward = yield from tally(read_attr(ctx, prim, "lw:bones:jawForward"))
     neck_pivot = yield from tally(read_attr(ctx, prim, "lw:bones:neckPivot"))
@@ -269,7 +269,7 @@ def _check_muscles(ctx: Context, scope: Usd.Prim, levels: int | None) -> Checks:
             continue
         if m.name in seen:
             yield from tally(fail(InconsistentDimensions(
-                f'{ctx.at(prim)} "lw:muscle:name": expected unique muscle names, got '
+                f'{ctx.at(prim, "lw:muscle:name")}: expected unique muscle names, got '
                 f"{m.name!r} also at <{seen[m.name]}>")))
         seen[m.name] = prim.GetPath()
         muscles.append(m)
@@ -304,10 +304,10 @@ def _check_muscle(ctx: Context, prim: Usd.Prim, levels: int | None) -> Checks:
         else ("attachment", r["attachment"], r["insertion"]) if kind is not None else None
     if pair is not None and pair[1] is not None and pair[2] is not None and \
             np.allclose(pair[1], pair[2], atol=1e-9):
-        attrs = '"lw:muscle:foci"' if pair[0] == "foci" else \
-            '"lw:muscle:attachment", "lw:muscle:insertion"'
+        first, rest = ("lw:muscle:foci", "") if pair[0] == "foci" else \
+            ("lw:muscle:attachment", ', "lw:muscle:insertion"')
         yield from tally(fail(InconsistentDimensions(
-            f"{ctx.at(prim)} {attrs}: expected two distinct points, got "
+            f"{ctx.at(prim, first)}{rest}: expected two distinct points, got "
             f"{np.asarray(pair[1]).tolist()} twice")))
     if tally.count:
         return None

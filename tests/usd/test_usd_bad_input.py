@@ -24,6 +24,7 @@ from lw_usd.errors import (
     NonFiniteValue,
     NotUsdFile,
     UnknownToken,
+    UsdError,
     ValueOutOfRange,
     WrongLength,
     WrongType,
@@ -355,3 +356,30 @@ class _Draw:
 
     def lists(self, strategy, max_size):
         return self._data.draw(st.lists(strategy, max_size=max_size))
+
+
+@pytest.mark.parametrize("edit, match", [
+    (_set("/Head", "lw:bones:jawAxis", (0.0, 0.0, 0.0)), r'"lw:bones:jawAxis": expected a '
+                                                          r"non-zero axis"),
+    (_set(RING, "lw:muscle:foci", Vt.Vec2dArray([(5, 2), (5, 2)])),
+     r'"lw:muscle:foci": expected two distinct points'),
+])
+def test_an_error_names_the_file_of_the_attribute_not_of_an_animation_over(
+        tmp_path, head_text, edit, match):
+    """An animation layer's ``over "Head"`` is the prim's strongest opinion; a check of one of
+    the head's attributes names the head file, which authored it (it named the animation)."""
+    from lw_usd.usd.shot_io import compose_layers
+
+    path = tmp_path / "head.usda"
+    path.write_text(head_text)
+    stage = Usd.Stage.Open(str(path))
+    edit(stage)
+    stage.GetRootLayer().Save()
+    del stage
+    anim = _write(tmp_path / "anim.usda", '#usda 1.0\nover "Head"\n{\n'
+                  "    float lw:jaw:open = 0\n"
+                  '    over "Muscles"\n    {\n        over "OrbicularisOculi_L"\n        {\n'
+                  "        }\n    }\n}\n")
+    with pytest.raises(UsdError, match=match) as info:
+        read_head(compose_layers([anim, path]))
+    assert str(info.value).startswith(f"@{path}@ <")
