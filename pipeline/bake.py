@@ -254,7 +254,9 @@ def _job(spec: BakeSpec, stage=None, head=None):
         frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
         anim = read_animation(stage, None, frames)
         ev = _evaluator(head, spec.form, spec.samples)
-        acts = ev.activation_matrix(anim["muscles"], len(frames))
+        # checked whole (one warning for a take with activations outside [0, 1], not one a
+        # block); the clamped values are what every block would clamp to
+        acts = ev.rig.check_activations(ev.activation_matrix(anim["muscles"], len(frames)))
         anim = {k: anim[k] for k in ("jaw", "neck", "gaze")}   # the muscles' curves: acts
         job = (ev, frames, acts, anim)
         _install_job(spec.key, job)

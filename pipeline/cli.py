@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 
 __all__ = ["main", "entry", "STAGES"]
 
@@ -108,8 +109,13 @@ def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
     diagnostics = _collect_usd_diagnostics()
     show = True
     try:
-        mod = importlib.import_module(module)
-        return int(mod.main(argv) or 0)
+        with warnings.catch_warnings():    # each command says its own warnings (once each)
+            from lw_usd.errors import LangwidereWarning
+
+            warnings.simplefilter("default", LangwidereWarning)
+            warnings.showwarning = _one_line_warnings(prog, warnings.showwarning)
+            mod = importlib.import_module(module)
+            return int(mod.main(argv) or 0)
     except LangwidereError as exc:
         show = verbose
         _report_usd_diagnostics(diagnostics, prog, show)
@@ -141,6 +147,19 @@ def run_stage(module: str, argv: list[str], *, verbose: bool, prog: str) -> int:
         return 0
     finally:
         _report_usd_diagnostics(diagnostics, prog, show)
+
+
+def _one_line_warnings(prog: str, fallback):
+    """``warnings.showwarning`` for a stage: our own warnings (clamped activations, say) as
+    one line ``PROG: warning: ...``, not Python's file, line and source; others as before."""
+    from lw_usd.errors import LangwidereWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, LangwidereWarning):
+            (file or sys.stderr).write(f"{prog}: warning: {message}\n")
+        else:
+            fallback(message, category, filename, lineno, file, line)
+    return show
 
 
 def _collect_usd_diagnostics():

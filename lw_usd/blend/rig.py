@@ -158,7 +158,7 @@ def _neck_recipes(neck: np.ndarray | None) -> tuple[Recipe, ...]:
 def _animation_arrays(anim: Mapping, ev) -> tuple:
     frames = np.asarray(anim["frames"], np.float64)
     nf = len(frames)
-    acts = np.clip(ev.activation_matrix(anim.get("muscles") or {}, nf), 0.0, 1.0)
+    acts = ev.rig.check_activations(ev.activation_matrix(anim.get("muscles") or {}, nf))
     jaw = np.asarray(anim.get("jaw", np.zeros(nf)), np.float64).reshape(nf)
     neck = np.asarray(anim.get("neck", np.zeros((nf, 3))), np.float64).reshape(nf, 3)
     gaze = np.asarray(anim.get("gaze", np.zeros((nf, 2))), np.float64).reshape(nf, 2)

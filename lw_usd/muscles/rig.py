@@ -143,6 +143,13 @@ class MuscleRig:
                 out[:, j] = cols[name]
         return out
 
+    def check_activations(self, activations: np.ndarray) -> np.ndarray:
+        """``(F, M)`` activations as the rig evaluates them: NaN raises :class:`MuscleError`,
+        values outside [0, 1] are clamped with one :class:`MuscleWarning` (a caller that
+        evaluates a take block by block checks it whole first, to warn once)."""
+        return self._activations(np.asarray(activations, dtype=np.float64).reshape(
+            -1, len(self.muscles)))[0]
+
     def _activations(self, activations) -> tuple[np.ndarray, bool]:
         m = len(self.muscles)
         if activations is None:

@@ -248,6 +248,28 @@ def test_a_bake_bigger_than_the_free_space_is_warned_of(small_shot_inputs, tmp_p
     assert "warning" not in capsys.readouterr().err
 
 
+def test_activations_out_of_range_are_clamped_with_one_warning_line(small_shot_inputs,
+                                                                     tmp_path, capsys):
+    """An animation whose activations leave [0, 1] bakes clamped, with one warning line for
+    the take (it was Python's warning, file, line and source, for every block of frames)."""
+    from pxr import Sdf
+
+    head, anim = small_shot_inputs
+    layer = Sdf.Layer.FindOrOpen(str(anim))
+    specs = []
+    layer.Traverse("/", lambda p: specs.append(p) if p.name == "lw:muscle:activation" else None)
+    for t in layer.ListTimeSamplesForPath(specs[0]):
+        layer.SetTimeSample(specs[0], t, 1.7)
+    out = tmp_path / "hot.usda"
+    layer.Export(str(out))
+    muscle = specs[0].GetPrimPath().name
+    for chunk in ("100", "2"):
+        bake_ok(head, out, tmp_path / f"s{chunk}.usd", "--chunk", chunk)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"lw bake: warning: activations outside [0, 1] clamped for muscle(s) "
+                       f"{muscle} (range seen [0, 1.7])"]
+
+
 def test_missing_or_damaged_chunks_are_named_by_validate_and_preview(small_shot_inputs,
                                                                      tmp_path, capsys):
     head, anim = small_shot_inputs
