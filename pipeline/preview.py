@@ -1,4 +1,4 @@
-"""``lw preview``: shaded preview frames of a shot (or a head) with eyes and teeth.
+"""``lw preview``: shaded preview frames of a shot (a head, or a rig) with eyes and teeth.
 
     lw preview SHOT -o OUT.png [--frames A:B[:STEP]|LIST] [--sheet] [--size WxH]
                [--view front|three-quarter|profile|back|top]
@@ -6,6 +6,7 @@
 One frame writes one image; several frames write a contact sheet (``--sheet`` forces a sheet
 even for one frame), or one image per frame when OUT contains ``#`` (``shot.####.png``).
 PNG or EXR by extension (OpenImageIO). All frames share one camera framed on every frame.
+A blend-shape rig (``lw blendshapes``) is posed by pxr's UsdSkel, as any application plays it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ __all__ = ["main", "parse_frames", "iter_frames"]
 
 def _parser():
     p = make_parser("lw preview", __doc__.strip().splitlines()[0])
-    p.add_argument("shot", help="baked shot, head asset or any stage composing a head")
+    p.add_argument("shot", help="baked shot, head asset, any stage composing a head, or a "
+                   "blend-shape rig (lw blendshapes)")
     p.add_argument("-o", "--output", required=True, help="image to write (.png or .exr)")
     p.add_argument("--frames", help="A:B[:STEP] or a comma list (default: 12 frames evenly "
                    "over the shot, or frame 0 of a head)")
@@ -110,8 +112,11 @@ def _images(stage, frames: list[float], view: str, size: tuple[int, int]):
     """The frames' images, rendered one at a time; the shot's geometry is read ``BATCH``
     frames at a time (twice when there are more: once for the camera framing them all)."""
     from lw_usd.render import bounds_of, make_camera
+    from lw_usd.usd.rig_io import is_rig, read_rig_geometry
     from lw_usd.usd.shot_io import read_shot_geometry
 
+    if is_rig(stage):             # a blend-shape rig (lw blendshapes): posed by pxr's UsdSkel
+        read_shot_geometry = read_rig_geometry        # noqa: N806
     batches = [frames[i:i + BATCH] for i in range(0, len(frames), BATCH)]
     if len(batches) == 1:
         yield from iter_frames(read_shot_geometry(stage, frames), view=view, size=size)

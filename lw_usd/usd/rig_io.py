@@ -38,7 +38,8 @@ from lw_usd.usd.stage_io import (
 )
 
 __all__ = ["write_rig", "read_rig", "compute_skin_points", "compute_part_transforms",
-           "read_point_cache", "SKEL_NAME", "ANIM_NAME", "SKIN_NAME", "RIG_KEY"]
+           "read_point_cache", "is_rig", "read_rig_geometry", "SKEL_NAME", "ANIM_NAME",
+           "SKIN_NAME", "RIG_KEY"]
 
 SKEL_NAME = "Skel"
 ANIM_NAME = "Anim"
@@ -338,6 +339,40 @@ def compute_part_transforms(path_or_stage: PathOrStage, part: str, frames) -> np
         m = skin_q.ComputeSkinnedTransform(xf, t)
         out.append(np.asarray(m, np.float64).T)
     return np.stack(out)
+
+
+def is_rig(stage: Usd.Stage) -> bool:
+    """Whether ``stage`` is a rig written by :func:`write_rig` (its root layer says so)."""
+    return RIG_KEY in dict(stage.GetRootLayer().customLayerData)
+
+
+def read_rig_geometry(path_or_stage: PathOrStage, frames):
+    """Skin, eyes and teeth of a rig at ``frames`` as pxr's UsdSkel poses them, for a preview:
+    a :class:`~lw_usd.usd.shot_io.ShotGeometry` (normals None: the renderer makes them)."""
+    from lw_usd.usd.shot_io import ShotGeometry, display_color
+
+    stage = open_stage(path_or_stage)
+    root = _find_root(stage)
+    frames = np.asarray(frames, dtype=np.float64)
+    world = np.asarray(UsdGeom.Xformable(root).ComputeLocalToWorldTransform(
+        Usd.TimeCode.Default()), np.float64)
+    meshes = []
+    for prim in root.GetChildren():
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        mesh = UsdGeom.Mesh(prim)
+        if prim.GetName() == SKIN_NAME:
+            pts = compute_skin_points(stage, frames)
+        else:
+            p0 = np.asarray(mesh.GetPointsAttr().Get(), np.float64)
+            xf = compute_part_transforms(stage, prim.GetName(), frames)      # column vectors
+            pts = p0 @ xf[:, :3, :3].transpose(0, 2, 1) + xf[:, None, :3, 3]
+        pts = pts @ world[:3, :3] + world[3, :3]
+        meshes.append({"name": prim.GetName(), "points": pts.astype(np.float32),
+                       "counts": np.asarray(mesh.GetFaceVertexCountsAttr().Get(), np.int32),
+                       "indices": np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), np.int32),
+                       "colors": display_color(mesh, pts.shape[1]), "normals": None})
+    return ShotGeometry(frames, meshes)
 
 
 def read_point_cache(path: str | os.PathLike, mesh_path: str | None = None) -> dict:

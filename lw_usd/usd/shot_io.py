@@ -417,7 +417,8 @@ class ShotGeometry:
         self.meshes = meshes
 
 
-def _display_color(mesh: UsdGeom.Mesh, n: int) -> np.ndarray:
+def display_color(mesh: UsdGeom.Mesh, n: int) -> np.ndarray:
+    """A mesh's ``displayColor``: per vertex ``(n, 3)``, else one ``(3,)`` (skin by default)."""
     pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("displayColor")
     if pv and pv.HasValue():
         c = np.asarray(pv.ComputeFlattened(), dtype=np.float32)
@@ -475,7 +476,7 @@ def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str
             else:
                 nrms = None if not nrms else nrms
         meshes.append({"name": prim.GetName(), "points": np.stack(pts), "counts": counts,
-                       "indices": idx, "colors": _display_color(mesh, len(pts[0])),
+                       "indices": idx, "colors": display_color(mesh, len(pts[0])),
                        "normals": np.stack(nrms) if nrms and len(nrms) == len(frames) else None})
     return ShotGeometry(frames, meshes)
 

@@ -218,3 +218,30 @@ def test_a_head_given_as_the_animation_is_refused(files, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "are the two swapped?" in err
     assert "lw blendshapes HEAD --anim ANIM" in err and not out.exists()
+
+
+def test_preview_of_a_rig_poses_it_as_the_bake_does(files, tmp_path):
+    """``lw preview RIG``: pxr's UsdSkel poses the rig (blend shapes, then the skeleton for
+    the skin, eyes and teeth); it matches the baked shot of the same animation within the
+    rig's tolerance, and renders."""
+    from lw_usd.usd.rig_io import read_rig_geometry
+    from lw_usd.usd.shot_io import read_shot_geometry
+
+    d, _ = files
+    rig, shot = tmp_path / "rig.usd", tmp_path / "shot.usd"
+    assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                             str(rig), "--quiet"]) == 0
+    assert lw(["bake", str(d / "head.usda"), str(d / "anim.usda"), "-o", str(shot),
+               "--quiet"]) == 0
+    frames = [0.0, 3.0, 7.0]
+    posed = {m["name"]: m["points"] for m in read_rig_geometry(rig, frames).meshes}
+    baked = {m["name"]: m["points"] for m in read_shot_geometry(shot, frames).meshes}
+    assert sorted(posed) == sorted(baked) == ["EyeL", "EyeR", "Skin", "TeethLower"]
+    assert np.abs(posed["Skin"] - baked["Skin"]).max() < 0.06            # the tolerance
+    assert np.abs(posed["Skin"][2] - posed["Skin"][0]).max() > 0.5       # it moves
+    for part in ("EyeL", "EyeR", "TeethLower"):
+        assert np.abs(posed[part] - baked[part]).max() < 1e-3
+    out = tmp_path / "rig.png"
+    assert lw(["preview", str(rig), "-o", str(out), "--frames", "0,7", "--sheet",
+               "--size", "48x48"]) == 0
+    assert out.stat().st_size > 0
