@@ -96,11 +96,19 @@ def check_inputs(stage, head_file: str | os.PathLike, anim_files, *, tool: str,
     - a head asset given as an animation layer (HEAD and ANIM swapped) is refused: the
       head's default values would hide the animation's samples, giving a still face;
     - an animation layer that animates prims none of which is the head (written for another
-      head prim path) moves nothing: said in one warning.
+      head prim path) moves nothing: said in one warning;
+    - a blend-shape rig given as an animation layer is refused: it animates no muscle, and
+      its SkelRoot would turn the shot's head into a skinned rig.
     """
     from lw_usd.usd.head_read import find_head
+    from lw_usd.usd.rig_io import rig_layers
     from lw_usd.usd.shot_io import head_defined_elsewhere, layers_missing_the_head
 
+    rigs = rig_layers(anim_files)
+    if rigs:
+        raise UsageError(f"@{rigs[0]}@: is a blend-shape rig (lw blendshapes), not an "
+                         f"animation layer: {usage} takes the animation layers (lw anim), "
+                         f"e.g. the one the rig was made from")
     prim = find_head(stage)
     head = prim.GetPath()
     layer = head_defined_elsewhere(stage, prim, head_file)

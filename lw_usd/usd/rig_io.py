@@ -38,8 +38,8 @@ from lw_usd.usd.stage_io import (
 )
 
 __all__ = ["write_rig", "read_rig", "compute_skin_points", "compute_part_transforms",
-           "read_point_cache", "is_rig", "read_rig_geometry", "SKEL_NAME", "ANIM_NAME",
-           "SKIN_NAME", "RIG_KEY"]
+           "read_point_cache", "is_rig", "rig_layers", "read_rig_geometry", "SKEL_NAME",
+           "ANIM_NAME", "SKIN_NAME", "RIG_KEY"]
 
 SKEL_NAME = "Skel"
 ANIM_NAME = "Anim"
@@ -344,6 +344,16 @@ def compute_part_transforms(path_or_stage: PathOrStage, part: str, frames) -> np
 def is_rig(stage: Usd.Stage) -> bool:
     """Whether ``stage`` is a rig written by :func:`write_rig` (its root layer says so)."""
     return RIG_KEY in dict(stage.GetRootLayer().customLayerData)
+
+
+def rig_layers(paths) -> list[str]:
+    """Those of the layer files ``paths`` that are rigs written by :func:`write_rig`."""
+    out = []
+    for p in paths:
+        layer = Sdf.Layer.FindOrOpen(os.fspath(p))
+        if layer is not None and RIG_KEY in dict(layer.customLayerData):
+            out.append(os.fspath(p))
+    return out
 
 
 def read_rig_geometry(path_or_stage: PathOrStage, frames):

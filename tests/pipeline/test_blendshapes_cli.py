@@ -245,3 +245,22 @@ def test_preview_of_a_rig_poses_it_as_the_bake_does(files, tmp_path):
     assert lw(["preview", str(rig), "-o", str(out), "--frames", "0,7", "--sheet",
                "--size", "48x48"]) == 0
     assert out.stat().st_size > 0
+
+
+def test_a_rig_given_as_an_animation_layer_is_refused(files, tmp_path, capsys):
+    """A rig animates no muscle, and its SkelRoot would make the shot's head a skinned rig:
+    ``lw bake HEAD RIG`` used to bake a still face over it without a word."""
+    d, _ = files
+    rig = tmp_path / "rig.usd"
+    assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                             str(rig), "--quiet"]) == 0
+    for argv, usage in ((["bake", str(d / "head.usda"), str(rig), "-o",
+                          str(tmp_path / "s.usd")], "lw bake HEAD [ANIM ...]"),
+                        (["blendshapes", str(d / "head.usda"), "--anim", str(rig), "-o",
+                          str(tmp_path / "r.usd")], "lw blendshapes HEAD --anim ANIM")):
+        assert lw(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"lw {argv[0]}: error: @{rig}@: is a blend-shape rig "
+                       f"(lw blendshapes), not an animation layer: {usage} takes the "
+                       f"animation layers (lw anim), e.g. the one the rig was made from"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rig.usd"]
