@@ -175,5 +175,6 @@ def main(argv: list[str] | None = None) -> int:
         print_json(summary)
     else:
         sound = "" if perf.audio is None else f", audio {perf.audio.path}"
-        print(f"wrote {out} ({perf.n_frames} frames at {perf.fps:g} fps{sound})")
+        n = perf.n_frames
+        print(f"wrote {out} ({n} frame{'' if n == 1 else 's'} at {perf.fps:g} fps{sound})")
     return 0

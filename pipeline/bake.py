@@ -543,6 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print_json(summary)
     elif not args.quiet:
-        print(f"wrote {summary['output']} ({summary['frames']} frames, {summary['chunks']} "
-              f"chunk(s), {summary['chunks_reused']} reused, {summary['seconds']} s)")
+        n = summary["frames"]
+        print(f"wrote {summary['output']} ({n} frame{'' if n == 1 else 's'}, "
+              f"{summary['chunks']} chunk(s), {summary['chunks_reused']} reused, "
+              f"{summary['seconds']} s)")
     return 0
