@@ -31,6 +31,9 @@ DEFAULT_BACKGROUND = (0.16, 0.17, 0.19)
 
 # Samples evaluated per batch (triangles x padded box pixels); bounds the temporary memory.
 _BATCH_SAMPLES = 1 << 20
+# Covered samples shaded at once: shading takes ~60 bytes of temporaries a sample, so a
+# 4096 x 4096 frame (67 M samples at 2 x 2 supersampling) shaded at once peaked at 5.7 GB.
+_SHADE_SAMPLES = 1 << 21
 # Barycentric tolerance so pixel centres exactly on a shared edge are never missed.
 _EDGE_EPS = 1e-9
 # Nearest depth drawn by a perspective camera, cm.
@@ -266,9 +269,11 @@ def _rasterize_and_shade(
     for sel, pad_w, pad_h in _batches(box_w, box_h):
         _raster_batch(setup, sel, pad_w, pad_h, width, zbuf, tbuf)
     covered = np.flatnonzero(tbuf >= 0)
-    rgb[covered] = _shade(
-        setup, covered, tbuf[covered], width, dist, points, normals, colors, camera, light
-    )
+    for i in range(0, len(covered), _SHADE_SAMPLES):    # each sample shades on its own
+        part = covered[i:i + _SHADE_SAMPLES]
+        rgb[part] = _shade(
+            setup, part, tbuf[part], width, dist, points, normals, colors, camera, light
+        )
     depth_out[covered] = -1.0 / zbuf[covered] if perspective else zbuf[covered]
     return rgb, (tbuf >= 0).astype(np.float32), depth_out
 
