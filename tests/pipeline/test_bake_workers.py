@@ -135,19 +135,9 @@ def test_sigterm_stops_a_bake_cleanly_and_the_rerun_finishes_it(tmp_path):
     import json
     import signal
     import subprocess
-    import sys
     import time
 
-    from usd_fixtures import make_small_head, make_small_performance
-
-    from lw_usd.usd import write_animation, write_head
-
-    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
-    write_head(make_small_head(samples_per_patch=6), head)
-    write_animation(make_small_performance(3000), anim)
-    chunks = tmp_path / "shot.chunks"
-    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
-           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "2", "--quiet"]
+    cmd, chunks = _long_bake(tmp_path, workers=2)
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
@@ -175,19 +165,9 @@ def test_sigterm_of_the_process_group_stops_the_bake_cleanly(tmp_path):
     SIGTERM too. The bake says 'terminated', exits 143 and leaves no temporary file."""
     import signal
     import subprocess
-    import sys
     import time
 
-    from usd_fixtures import make_small_head, make_small_performance
-
-    from lw_usd.usd import write_animation, write_head
-
-    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
-    write_head(make_small_head(samples_per_patch=6), head)
-    write_animation(make_small_performance(3000), anim)
-    chunks = tmp_path / "shot.chunks"
-    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
-           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", "3", "--quiet"]
+    cmd, chunks = _long_bake(tmp_path, workers=3)
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
@@ -320,3 +300,20 @@ def test_spawned_pool_processes_bake_the_same_bytes(small_shot_inputs, tmp_path,
     ref = {p.name: p.read_bytes() for p in (tmp_path / "ref.chunks").iterdir()}
     assert {p.name: p.read_bytes() for p in (tmp_path / "sp.chunks").iterdir()} == ref
     assert len(ref) == 8
+
+
+def _long_bake(tmp_path, workers: int):
+    """``lw bake`` of 3,000 frames of the small head in 600 chunks with ``workers`` processes,
+    as a subprocess command line, and its chunk folder (for tests that stop it midway)."""
+    import sys
+
+    from usd_fixtures import make_small_head, make_small_performance
+
+    from lw_usd.usd import write_animation, write_head
+
+    head, anim = tmp_path / "head.usda", tmp_path / "anim.usda"
+    write_head(make_small_head(samples_per_patch=6), head)
+    write_animation(make_small_performance(3000), anim)
+    cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
+           str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", str(workers), "--quiet"]
+    return cmd, tmp_path / "shot.chunks"

@@ -185,14 +185,19 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("case, edit, error, match, reason", CASES, ids=[c[0] for c in CASES])
-def test_bad_head(tmp_path, head_text, case, edit, error, match, reason):
-    path = tmp_path / "head.usda"
+def _edited_head(folder: Path, head_text: str, edit) -> Path:
+    """``folder/head.usda``: the small head with ``edit(stage)`` applied and saved."""
+    path = folder / "head.usda"
     path.write_text(head_text)
     stage = Usd.Stage.Open(str(path))
     edit(stage)
     stage.GetRootLayer().Save()
-    del stage
+    return path
+
+
+@pytest.mark.parametrize("case, edit, error, match, reason", CASES, ids=[c[0] for c in CASES])
+def test_bad_head(tmp_path, head_text, case, edit, error, match, reason):
+    path = _edited_head(tmp_path, head_text, edit)
     with pytest.raises(error, match=match) as info:
         read_head(path)
     message = str(info.value)
@@ -370,12 +375,7 @@ def test_an_error_names_the_file_of_the_attribute_not_of_an_animation_over(
     the head's attributes names the head file, which authored it (it named the animation)."""
     from lw_usd.usd.shot_io import compose_layers
 
-    path = tmp_path / "head.usda"
-    path.write_text(head_text)
-    stage = Usd.Stage.Open(str(path))
-    edit(stage)
-    stage.GetRootLayer().Save()
-    del stage
+    path = _edited_head(tmp_path, head_text, edit)
     anim = _write(tmp_path / "anim.usda", '#usda 1.0\nover "Head"\n{\n'
                   "    float lw:jaw:open = 0\n"
                   '    over "Muscles"\n    {\n        over "OrbicularisOculi_L"\n        {\n'
