@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
     with contextlib.redirect_stdout(io.StringIO()):
         preview.main([str(out / "shot.usd"), "-o", str(out / "preview.png"), "--size",
-                      "320x320", "--view", "three-quarter"])
+                      "320x320", "--view", "three-quarter"] + (["--quiet"] if args.quiet else []))
     written["preview"] = str(out / "preview.png")
     dt = time.perf_counter() - t0
     summary = {"outputs": written, "frames": int(perf.n_frames), "seconds": round(dt, 1),

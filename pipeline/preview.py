@@ -1,7 +1,7 @@
 """``lw preview``: shaded preview frames of a shot (a head, or a rig) with eyes and teeth.
 
     lw preview SHOT -o OUT.png [--frames A:B[:STEP]|LIST] [--sheet] [--size WxH]
-               [--view front|three-quarter|profile|back|top]
+               [--view front|three-quarter|profile|back|top] [--json] [--quiet]
 
 One frame writes one image; several frames write a contact sheet (``--sheet`` forces a sheet
 even for one frame), or one image per frame when OUT contains ``#`` (``shot.####.png``).
@@ -14,7 +14,7 @@ from __future__ import annotations
 import re
 import sys
 
-from pipeline.common import check_output, make_parser, print_json
+from pipeline.common import Progress, check_output, make_parser, print_json
 
 __all__ = ["main", "parse_frames", "iter_frames"]
 
@@ -32,6 +32,7 @@ def _parser():
                    choices=("front", "three-quarter", "profile", "back", "top"))
     p.add_argument("--columns", type=int, help="contact sheet columns")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
 
 
@@ -127,6 +128,13 @@ def _images(stage, frames: list[float], view: str, size: tuple[int, int]):
         yield from iter_frames(read_shot_geometry(stage, b), view=view, size=size, camera=cam)
 
 
+def _counted(images, progress):
+    """``images``, updating ``progress`` as each is rendered."""
+    for img in images:
+        progress.update(1)
+        yield img
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     from lw_usd.render import contact_sheet, write_image
@@ -155,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
                          f"a {pixels / 2**20:,.0f}-megapixel sheet; expected at most "
                          f"{MAX_SHEET_PIXELS // 2**20}: ask for fewer frames or a smaller "
                          "--size, or write one file per frame (-o OUT.####.png)")
-    images = _images(stage, frames, args.view, size)
+    progress = Progress(len(frames), quiet=args.quiet or len(frames) == 1, label="render ")
+    images = _counted(_images(stage, frames, args.view, size), progress)
     written = []
     if per_frame:
         width = args.output.count("#")

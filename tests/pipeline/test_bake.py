@@ -188,6 +188,19 @@ def test_frames_option_and_no_temp_files_left(small_shot_inputs, tmp_path):
     assert os.listdir(tmp_path / "s.chunks")
 
 
+def test_preview_shows_progress_unless_quiet(small_shot_inputs, tmp_path, capsys):
+    """Rendering many frames takes a while: progress on stderr, as lw bake; --quiet: none."""
+    head, anim = small_shot_inputs
+    bake_ok(head, anim, tmp_path / "s.usd")
+    args = ["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / "p.png"), "--frames",
+            "0:6:2", "--size", "32x32"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "render 4/4 frames" in err and "ETA" in err
+    assert main([*args, "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
 def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     from lw_usd.render import read_image
 
