@@ -2,7 +2,8 @@
 
     lw info FILE [--json]
 
-Prints the stage metadata, what wrote it (a baked shot: its form, frames and chunk files),
+Prints the stage metadata, what wrote it (a baked shot: its form, frames and chunk files; a
+blend-shape rig: its set, shapes, correctives, inbetweens and tolerance),
 each head (levels, offsets per level, muscles by kind, landmarks, parts) and what is animated
 (muscles, pose attributes, frame range). Exit 0, or 2 when the file cannot be read.
 """
@@ -41,6 +42,13 @@ def format_info(info: dict) -> str:
                      f"{b['frames']} frames {where}")
     elif info.get("generator"):
         lines.append(f"written by {info['generator']}")
+    r = info.get("rig")
+    if r:
+        src = r["cache"] or r["anims"]
+        made = f"from {src} over {r['head']}" if src else f"of {r['head']}"
+        lines.append(f"blend-shape rig: {r['set']!r} set, {r['shapes']} shapes + "
+                     f"{r['correctives']} correctives, {r['inbetweens']} inbetweens, tolerance "
+                     f"{r['tolerance']:g} cm, {made}")
     for h in info["heads"]:
         lines.append(f"head <{h['prim']}> {h['name']!r}")
         dims = "x".join(str(d) for d in h["baseDims"]) if h["baseDims"] else "?"
@@ -59,8 +67,9 @@ def format_info(info: dict) -> str:
         sr = a["sampleRange"]
         lines.append(f"animation: {a['timeSampledAttributes']} time-sampled attributes, "
                      f"samples {sr[0]:g}..{sr[1]:g}")
-        lines.append(f"  muscles ({len(a['muscles'])}): {', '.join(a['muscles']) or '-'}")
-        lines.append(f"  pose: {', '.join(a['pose']) or '-'}")
+        if not r:                         # a rig animates its blend-shape weights and joints
+            lines.append(f"  muscles ({len(a['muscles'])}): {', '.join(a['muscles']) or '-'}")
+            lines.append(f"  pose: {', '.join(a['pose']) or '-'}")
     else:
         lines.append("animation: none")
     return "\n".join(lines)

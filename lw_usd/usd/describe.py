@@ -44,7 +44,9 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
     {kind: [names]}, ``muscleCount``, ``landmarks``, ``parts``) and ``animation``
     (``muscles``: names with activation samples, ``pose``: animated pose attributes,
     ``timeSampledAttributes``, ``sampleRange``), ``generator`` (the ``lw`` stage that wrote
-    the root layer, or None) and ``bake`` (a shot ``lw bake`` wrote, else None: ``form``,
+    the root layer, or None), ``rig`` (a rig ``lw blendshapes`` wrote, else None: ``set``,
+    ``shapes``, ``correctives``, ``inbetweens``, ``tolerance`` cm, the ``head``, ``anims`` or
+    ``cache`` it was made from) and ``bake`` (a shot ``lw bake`` wrote, else None: ``form``,
     ``toolVersion``, ``key``, ``frames`` baked, ``chunks``: the chunk files its value clips
     stitch, 0 when the samples are in the root layer).
 
@@ -70,6 +72,7 @@ def describe_stage(path: str | os.PathLike | Usd.Stage) -> dict:
             "animation": _describe_animation(stage),
             "generator": root.get(GENERATOR_KEY),
             "bake": _describe_bake(stage, root),
+            "rig": _describe_rig(stage, root),
         }
 
 
@@ -88,6 +91,33 @@ def _describe_bake(stage: Usd.Stage, data: dict) -> dict | None:
         "frames": points.GetNumTimeSamples() if points else 0,
         "chunks": len(clips) if clips else 0,
     }
+
+
+def _describe_rig(stage: Usd.Stage, data: dict) -> dict | None:
+    """A blend-shape rig ``lw blendshapes`` wrote (``data``: the root layer's custom data):
+    its options and what it has, else None."""
+    from pxr import UsdSkel
+
+    from lw_usd.usd.rig_io import RIG_KEY, SKIN_NAME
+
+    info = data.get(RIG_KEY)
+    if not isinstance(info, dict):
+        return None
+    shapes = correctives = inbetweens = 0
+    root = stage.GetDefaultPrim()
+    skin = root.GetChild(SKIN_NAME) if root else None
+    for prim in skin.GetChildren() if skin else ():
+        if not prim.IsA(UsdSkel.BlendShape):
+            continue
+        if prim.GetCustomDataByKey("langwidere:drivers"):
+            correctives += 1
+        else:
+            shapes += 1
+        inbetweens += len(UsdSkel.BlendShape(prim).GetInbetweens())
+    return {"set": info.get("set"), "shapes": shapes, "correctives": correctives,
+            "inbetweens": inbetweens, "tolerance": info.get("tolerance"),
+            "head": info.get("head"), "anims": info.get("anims") or None,
+            "cache": info.get("cache") or None}
 
 
 def _safe(fn, default=None):

@@ -264,3 +264,24 @@ def test_a_rig_given_as_an_animation_layer_is_refused(files, tmp_path, capsys):
                        f"(lw blendshapes), not an animation layer: {usage} takes the "
                        f"animation layers (lw anim), e.g. the one the rig was made from"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rig.usd"]
+
+
+def test_info_of_a_rig(files, tmp_path, capsys):
+    """lw info says what a rig is (it listed 'muscles (0): -' and 'pose: -')."""
+    d, _ = files
+    rig = tmp_path / "rig.usd"
+    assert blendshapes.main([str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+                             str(rig), "--json"]) == 0
+    made = json.loads(capsys.readouterr().out)
+    assert lw(["info", str(rig), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["rig"]
+    assert got == {"set": "muscles", "shapes": made["shapes"],
+                   "correctives": made["correctives"],
+                   "inbetweens": made["inbetweens"] + made["corrective_inbetweens"],
+                   "tolerance": 0.05, "head": "head.usda", "anims": "anim.usda", "cache": None}
+    assert lw(["info", str(rig)]) == 0
+    text = capsys.readouterr().out
+    assert (f"blend-shape rig: 'muscles' set, {got['shapes']} shapes + {got['correctives']} "
+            f"correctives, {got['inbetweens']} inbetweens, tolerance 0.05 cm, from anim.usda "
+            f"over head.usda") in text
+    assert "muscles (0)" not in text
