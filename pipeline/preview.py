@@ -92,17 +92,23 @@ def iter_frames(geometry, *, view: str, size: tuple[int, int], camera=None):
     one camera framing every frame (or ``camera``)."""
     import numpy as np
 
-    from lw_usd.render import MeshDraw, make_camera, render
+    from lw_usd.render import MeshDraw, catmull_clark_limit, make_camera, render
 
     cam = camera if camera is not None else \
         make_camera(view, geometry_bounds(geometry), size=size)
+    # a catmullClark cage (lw bake --form cage) is drawn at its limit points, the surface
+    # usdview shows, not as its control net
+    limits = [catmull_clark_limit(m["counts"], m["indices"], m["points"].shape[1])
+              if m.get("subdivision") == "catmullClark" else None for m in geometry.meshes]
     for f in range(len(geometry.frames)):
         draws = []
-        for m in geometry.meshes:
+        for m, limit in zip(geometry.meshes, limits):
+            points = np.asarray(m["points"][f], np.float64)
             normals = m["normals"][f] if m["normals"] is not None else None
-            draws.append(MeshDraw(np.asarray(m["points"][f], np.float64), m["indices"],
-                                  counts=m["counts"], normals=normals, colors=m["colors"],
-                                  name=m["name"]))
+            if limit is not None:
+                points, normals = limit @ points, None
+            draws.append(MeshDraw(points, m["indices"], counts=m["counts"], normals=normals,
+                                  colors=m["colors"], name=m["name"]))
         yield render(draws, cam)
 
 

@@ -15,7 +15,7 @@ from lw_usd.render.camera import (
 )
 from lw_usd.render.font import draw_text, text_size
 from lw_usd.render.image_io import IMAGE_FORMATS, read_image, write_image
-from lw_usd.render.mesh import MeshDraw, compute_vertex_normals, triangulate
+from lw_usd.render.mesh import MeshDraw, catmull_clark_limit, compute_vertex_normals, triangulate
 from lw_usd.render.raster import (
     DEFAULT_BACKGROUND,
     Lighting,
@@ -35,6 +35,7 @@ __all__ = [
     "make_camera",
     "project_points",
     "MeshDraw",
+    "catmull_clark_limit",
     "compute_vertex_normals",
     "triangulate",
     "DEFAULT_BACKGROUND",

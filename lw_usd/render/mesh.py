@@ -8,7 +8,7 @@ import numpy as np
 
 from lw_usd.errors import UsageError
 
-__all__ = ["MeshDraw", "triangulate", "compute_vertex_normals"]
+__all__ = ["MeshDraw", "triangulate", "compute_vertex_normals", "catmull_clark_limit"]
 
 
 def triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -44,6 +44,45 @@ def triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
     base = starts[face_of_tri]
     corners = np.stack([base, base + k, base + k + 1], axis=1)
     return indices[corners]
+
+
+def catmull_clark_limit(counts: np.ndarray, indices: np.ndarray, n_points: int):
+    """The matrix taking a closed all-quad Catmull-Clark cage's points to the limit surface's
+    points at its vertices (scipy CSR, ``(n_points, n_points)``), or None for any other mesh
+    (a triangle or n-gon, a boundary or non-manifold edge, an unused point).
+
+    A vertex of valence ``n`` goes to ``(n^2 v + 4 sum(e) + sum(f)) / (n (n + 5))``, ``e`` its
+    edge neighbours and ``f`` the opposite corners of its quads; on a regular grid (``n = 4``)
+    that is the bicubic B-spline's ``(1, 4, 1) x (1, 4, 1) / 36``, i.e. the exact spline
+    surface at the knots of a ``lw bake --form cage`` shot.
+    """
+    import scipy.sparse as sp
+
+    counts = np.asarray(counts, dtype=np.int64).reshape(-1)
+    quads = np.asarray(indices, dtype=np.int64).reshape(-1)
+    if counts.size == 0 or (counts != 4).any() or quads.size != 4 * counts.size:
+        return None
+    quads = quads.reshape(-1, 4)
+    edges = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], -1).reshape(-1, 2), axis=1)
+    _, uses = np.unique(edges, axis=0, return_counts=True)
+    if (uses != 2).any():
+        return None                                        # an open or non-manifold cage
+    valence = np.bincount(quads.ravel(), minlength=n_points).astype(np.float64)
+    if (valence == 0).any():
+        return None
+    rows, cols, vals = [], [], []
+    for i in range(4):       # corner i of every quad: its two edge neighbours, the opposite
+        v = quads[:, i]
+        for j, w in (((i + 1) % 4, 2.0), ((i + 3) % 4, 2.0), ((i + 2) % 4, 1.0)):
+            rows.append(v)
+            cols.append(quads[:, j])
+            vals.append(np.full(len(v), w))
+    rows.append(np.arange(n_points))
+    cols.append(np.arange(n_points))
+    vals.append(valence ** 2)
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    vals = vals / (valence * (valence + 5.0))[rows]
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_points, n_points))
 
 
 def compute_vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:

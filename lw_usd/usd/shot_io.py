@@ -408,7 +408,8 @@ class ShotGeometry:
     """What a preview needs of a shot at some frames (numpy arrays, no pxr objects).
 
     meshes : list of dict(name, points (F, n, 3) float32 in head space, counts, indices,
-             colors (3,) or (n, 3) float32, normals (F, n, 3) or None)
+             colors (3,) or (n, 3) float32, normals (F, n, 3) or None, subdivision: the
+             mesh's subdivisionScheme, e.g. "none" or "catmullClark")
     frames : (F,) float64
     """
 
@@ -477,7 +478,8 @@ def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str
                 nrms = None if not nrms else nrms
         meshes.append({"name": prim.GetName(), "points": np.stack(pts), "counts": counts,
                        "indices": idx, "colors": display_color(mesh, len(pts[0])),
-                       "normals": np.stack(nrms) if nrms and len(nrms) == len(frames) else None})
+                       "normals": np.stack(nrms) if nrms and len(nrms) == len(frames) else None,
+                       "subdivision": str(mesh.GetSubdivisionSchemeAttr().Get())})
     return ShotGeometry(frames, meshes)
 
 

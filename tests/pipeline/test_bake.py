@@ -201,6 +201,27 @@ def test_preview_shows_progress_unless_quiet(small_shot_inputs, tmp_path, capsys
     assert capsys.readouterr().err == ""
 
 
+def test_preview_of_a_cage_shot_draws_its_limit_surface(small_shot_inputs, tmp_path):
+    """A ``--form cage`` shot is a catmullClark control net: the preview draws the surface at
+    its limit points, which are the mesh form's points at the finest knots (here 4 samples
+    per patch on the 3-level head), not the net itself."""
+    from lw_usd.render import catmull_clark_limit
+    from lw_usd.usd.shot_io import read_shot_geometry
+
+    head, anim = small_shot_inputs
+    bake_ok(head, anim, tmp_path / "cage.usd", "--form", "cage")
+    bake_ok(head, anim, tmp_path / "mesh.usd", "--samples", "4")
+    cage = read_shot_geometry(tmp_path / "cage.usd", [3.0]).meshes[0]
+    mesh = read_shot_geometry(tmp_path / "mesh.usd", [3.0]).meshes[0]
+    assert cage["name"] == mesh["name"] == "Skin" and cage["subdivision"] == "catmullClark"
+    limit = catmull_clark_limit(cage["counts"], cage["indices"], cage["points"].shape[1])
+    net = cage["points"][0].astype(np.float64)
+    assert np.abs(limit @ net - mesh["points"][0]).max() < 1e-4
+    assert np.abs(net - mesh["points"][0]).max() > 0.05            # the net itself is not
+    assert main(["preview", str(tmp_path / "cage.usd"), "-o", str(tmp_path / "c.png"),
+                 "--frames", "3", "--size", "48x48", "--quiet"]) == 0
+
+
 def test_preview_of_a_shot(small_shot_inputs, tmp_path):
     from lw_usd.render import read_image
 

@@ -563,3 +563,37 @@ def test_read_image_errors(tmp_path):
     junk.write_bytes(b"not an image")
     with pytest.raises(LangwidereError, match="cannot read"):
         read_image(junk)
+
+
+def _torus_quads(nu: int, nv: int) -> np.ndarray:
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a = i * nv + j
+    b = (i + 1) % nu * nv + j
+    c = (i + 1) % nu * nv + (j + 1) % nv
+    d = i * nv + (j + 1) % nv
+    return np.stack([a, b, c, d], -1).reshape(-1, 4)
+
+
+def test_catmull_clark_limit_of_a_regular_cage_is_the_bicubic_spline_at_its_knots():
+    from lw_usd.render import catmull_clark_limit
+
+    nu, nv = 8, 6
+    quads = _torus_quads(nu, nv)
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(nu * nv, 3))
+    w = catmull_clark_limit(np.full(len(quads), 4), quads.ravel(), nu * nv)
+    grid = pts.reshape(nu, nv, 3)
+    s = np.array([1.0, 4.0, 1.0]) / 6.0
+    want = sum(s[a] * s[b] * np.roll(grid, (1 - a, 1 - b), axis=(0, 1))
+               for a in range(3) for b in range(3))
+    np.testing.assert_allclose(w @ pts, want.reshape(-1, 3), atol=1e-12)
+
+
+def test_catmull_clark_limit_is_none_for_meshes_it_does_not_cover():
+    from lw_usd.render import catmull_clark_limit
+
+    quads = _torus_quads(4, 4)
+    assert catmull_clark_limit(np.full(len(quads), 4), quads[:-1].ravel(), 16) is None  # hole
+    open_grid = np.array([[0, 1, 4, 3], [1, 2, 5, 4]])
+    assert catmull_clark_limit(np.full(2, 4), open_grid.ravel(), 6) is None             # edge
+    assert catmull_clark_limit(np.array([3]), np.array([0, 1, 2]), 3) is None          # tri
