@@ -122,16 +122,16 @@ def _images(stage, frames: list[float], view: str, size: tuple[int, int]):
     from lw_usd.usd.rig_io import is_rig, read_rig_geometry
     from lw_usd.usd.shot_io import read_shot_geometry
 
-    if is_rig(stage):             # a blend-shape rig (lw blendshapes): posed by pxr's UsdSkel
-        read_shot_geometry = read_rig_geometry        # noqa: N806
+    # a blend-shape rig (lw blendshapes) is posed by pxr's UsdSkel
+    read = read_rig_geometry if is_rig(stage) else read_shot_geometry
     batches = [frames[i:i + BATCH] for i in range(0, len(frames), BATCH)]
     if len(batches) == 1:
-        yield from iter_frames(read_shot_geometry(stage, frames), view=view, size=size)
+        yield from iter_frames(read(stage, frames), view=view, size=size)
         return
-    boxes = [geometry_bounds(read_shot_geometry(stage, b)) for b in batches]
+    boxes = [geometry_bounds(read(stage, b)) for b in batches]
     cam = make_camera(view, bounds_of(boxes), size=size)     # the box around the boxes
     for b in batches:
-        yield from iter_frames(read_shot_geometry(stage, b), view=view, size=size, camera=cam)
+        yield from iter_frames(read(stage, b), view=view, size=size, camera=cam)
 
 
 def _counted(images, progress):

@@ -98,7 +98,7 @@ def _describe_rig(stage: Usd.Stage, data: dict) -> dict | None:
     its options and what it has, else None."""
     from pxr import UsdSkel
 
-    from lw_usd.usd.rig_io import RIG_KEY, SKIN_NAME
+    from lw_usd.usd.rig_io import RIG_KEY
 
     info = data.get(RIG_KEY)
     if not isinstance(info, dict):

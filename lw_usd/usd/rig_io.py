@@ -341,19 +341,18 @@ def compute_part_transforms(path_or_stage: PathOrStage, part: str, frames) -> np
     return np.stack(out)
 
 
+def _is_rig_layer(layer: Sdf.Layer | None) -> bool:
+    return layer is not None and RIG_KEY in dict(layer.customLayerData)
+
+
 def is_rig(stage: Usd.Stage) -> bool:
     """Whether ``stage`` is a rig written by :func:`write_rig` (its root layer says so)."""
-    return RIG_KEY in dict(stage.GetRootLayer().customLayerData)
+    return _is_rig_layer(stage.GetRootLayer())
 
 
 def rig_layers(paths) -> list[str]:
     """Those of the layer files ``paths`` that are rigs written by :func:`write_rig`."""
-    out = []
-    for p in paths:
-        layer = Sdf.Layer.FindOrOpen(os.fspath(p))
-        if layer is not None and RIG_KEY in dict(layer.customLayerData):
-            out.append(os.fspath(p))
-    return out
+    return [os.fspath(p) for p in paths if _is_rig_layer(Sdf.Layer.FindOrOpen(os.fspath(p)))]
 
 
 def read_rig_geometry(path_or_stage: PathOrStage, frames):
