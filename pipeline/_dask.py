@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from distributed import WorkerPlugin
 
-__all__ = ["Preload", "PLUGIN_NAME"]
+__all__ = ["Preload", "PLUGIN_NAME", "quiet_client_logs"]
 
 PLUGIN_NAME = "langwidere-preload"
 
@@ -27,3 +27,12 @@ class Preload(WorkerPlugin):
         from pipeline.executors import _preload
 
         _preload()
+
+
+def quiet_client_logs() -> None:
+    """Keep the Dask client's own log records (a lost scheduler logs its reconnection attempts
+    with tracebacks) off stderr, where the bake ends in one line saying what happened (they
+    are shown with ``--verbose``)."""
+    import logging
+
+    logging.getLogger("distributed.client").setLevel(logging.CRITICAL)

@@ -404,7 +404,7 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     check_inputs(stage, args.head, args.anims, tool="lw bake", usage="lw bake HEAD [ANIM ...]")
     composed = _Composed(stage, head)
     del stage
-    client = dask_client(args.scheduler) if args.scheduler else None
+    client = dask_client(args.scheduler, verbose=args.verbose) if args.scheduler else None
     try:
         return _bake(args, out, inputs, first, last, fps, client, t0, composed)
     finally:

@@ -20,8 +20,9 @@ from contextlib import contextmanager
 __all__ = ["dask_client", "executor", "start_forkserver"]
 
 
-def dask_client(address: str):
-    """A connected Dask client, or a clear UsageError (checked before any work starts)."""
+def dask_client(address: str, *, verbose: bool = False):
+    """A connected Dask client, or a clear UsageError (checked before any work starts);
+    ``verbose`` keeps the client's own log records (:func:`pipeline._dask.quiet_client_logs`)."""
     from lw_usd.errors import UsageError
 
     try:
@@ -32,8 +33,10 @@ def dask_client(address: str):
         client = Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"--scheduler: cannot reach {address!r}: {exc}") from None
-    from pipeline._dask import Preload
+    from pipeline._dask import Preload, quiet_client_logs
 
+    if not verbose:
+        quiet_client_logs()
     try:
         client.register_plugin(Preload())      # the workers import what a chunk needs, now
     except Exception as exc:  # noqa: BLE001 - a worker's own error, re-raised by Dask
@@ -57,8 +60,15 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None):
 
         def run(fn, jobs):
             futures = [client.submit(fn, *j, pure=False) for j in jobs]
-            for fut in as_completed(futures):
-                yield fut.result()
+            done = as_completed(futures)
+            idle = _NoWorkers(client)
+            while not done.is_empty():
+                if not done.has_ready():
+                    idle.check()          # a cluster with no worker would wait in silence
+                    time.sleep(_POLL)
+                    continue
+                for fut in done.next_batch(block=False):
+                    yield _dask_result(fut, idle.address)
         return run
     if workers > 1 and n_jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -137,6 +147,68 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None):
         for j in jobs:
             yield fn(*j)
     return run
+
+
+_POLL = 0.05            # s between looks at a Dask cluster's finished chunks
+NO_WORKER_NOTICE = 30.0  # s between the notices that a Dask cluster has no worker
+
+
+def _dask_result(fut, address: str):
+    """A finished chunk's result; what the cluster did to it, as one line (UsageError, as for
+    a scheduler that cannot be reached) instead of Dask's traceback. A chunk's own error (an
+    OutputError on a worker, say) is raised as it is."""
+    from distributed import KilledWorker
+    from distributed.client import FutureCancelledError
+    from distributed.comm.core import CommClosedError
+
+    from lw_usd.errors import UsageError
+
+    rerun = "the chunks written so far are kept, and running the bake again finishes it"
+    try:
+        return fut.result()
+    except FutureCancelledError as exc:
+        reason = getattr(exc, "reason", None) or "cancelled"
+        what = ("lost the connection to the Dask scheduler at " + address
+                if "connection-lost" in reason else
+                f"the Dask cluster at {address} cancelled a chunk ({reason})")
+        raise UsageError(f"--scheduler: {what}; {rerun}") from None
+    except KilledWorker:
+        raise UsageError(f"--scheduler: a chunk ended every Dask worker of {address} that ran "
+                         f"it (killed, or out of memory?); {rerun}") from None
+    except CommClosedError as exc:
+        raise UsageError(f"--scheduler: lost the Dask cluster at {address} ({exc}); "
+                         f"{rerun}") from None
+
+
+class _NoWorkers:
+    """Says on stderr, at once and then every :data:`NO_WORKER_NOTICE` seconds, that the Dask
+    cluster has no worker to run the chunks (its workers not up yet, or all gone): the bake
+    waits for one, as a cluster that scales up needs, but not in silence."""
+
+    def __init__(self, client):
+        self.client = client
+        self.address = getattr(getattr(client, "scheduler", None), "address", None) or "?"
+        self.since = None       # when the cluster was first seen without a worker
+        self.told = None        # when that was last said
+
+    def check(self) -> None:
+        try:
+            n = len(self.client.scheduler_info().get("workers", {}))
+        except Exception:  # noqa: BLE001 - a client losing its scheduler raises on result()
+            return
+        now = time.monotonic()
+        if n:
+            self.since = self.told = None
+            return
+        if self.since is None:
+            self.since = now
+        if self.told is None or now - self.told >= NO_WORKER_NOTICE:
+            waited = now - self.since
+            more = f" (none for {waited:.0f} s)" if waited >= 1.0 else ""
+            sys.stderr.write(f"lw bake: the Dask cluster at {self.address} has no worker"
+                             f"{more}; waiting for one (Ctrl-C stops the bake)\n")
+            sys.stderr.flush()
+            self.told = now
 
 
 @contextmanager

@@ -63,6 +63,58 @@ def test_dask_workers_that_cannot_bake_are_said_at_once(small_shot_inputs, tmp_p
     assert not out.exists() and not bake.chunk_folder(out).exists()
 
 
+def test_a_dask_cluster_with_no_worker_is_said_and_waited_for(small_shot_inputs, tmp_path,
+                                                                capsys):
+    """A scheduler whose workers are not up yet: the bake says so at once and waits, then
+    bakes when one joins (it used to wait in silence)."""
+    distributed = pytest.importorskip("distributed")
+    import threading
+
+    head, anim = small_shot_inputs
+    (tmp_path / "local").mkdir()
+    (tmp_path / "dask").mkdir()
+    bake_ok(head, anim, tmp_path / "local" / "shot.usd", "--chunk", "3")
+    capsys.readouterr()
+    with distributed.LocalCluster(n_workers=0, processes=False,
+                                  dashboard_address=None) as cluster:
+        later = threading.Timer(1.5, lambda: cluster.scale(1))
+        later.start()
+        try:
+            assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "dask" / "shot.usd"),
+                         "--chunk", "3", "--quiet", "--scheduler",
+                         cluster.scheduler_address]) == 0
+        finally:
+            later.cancel()
+    err = capsys.readouterr().err
+    assert f"the Dask cluster at {cluster.scheduler_address} has no worker" in err
+    assert err.count("has no worker") == 1
+    assert tree_bytes(tmp_path / "local") == tree_bytes(tmp_path / "dask")
+
+
+def test_losing_the_dask_scheduler_ends_in_one_line(small_shot_inputs, tmp_path, capsys):
+    """The scheduler gone mid-bake: one line and exit 2, not Dask's tracebacks."""
+    distributed = pytest.importorskip("distributed")
+    import threading
+
+    head, anim = small_shot_inputs
+    out = tmp_path / "shot.usd"
+    cluster = distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None)
+    address = cluster.scheduler_address
+    gone = threading.Timer(1.0, cluster.close)
+    gone.start()
+    try:
+        assert main(["bake", str(head), str(anim), "-o", str(out), "--chunk", "3", "--quiet",
+                     "--scheduler", address]) == 2
+    finally:
+        gone.cancel()
+        cluster.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"lw bake: error: --scheduler: lost the connection to the Dask "
+                       f"scheduler at {address}; the chunks written so far are kept, and "
+                       f"running the bake again finishes it")
+    assert not any("Traceback" in line for line in err)
+
+
 def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
     """The pool and this process claim chunks from one counter: a bake stopped with some
     chunks done by either resumes to the same bytes."""
