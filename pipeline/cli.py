@@ -22,7 +22,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "bake": ("pipeline.bake", "bake time-sampled points of a head under animation layers"),
     "blendshapes": ("pipeline.blendshapes", "bake a UsdSkel blendshape rig"),
     "preview": ("pipeline.preview", "render shaded preview frames of a shot to PNG/EXR"),
-    "validate": ("pipeline.validate", "check a USD file against USD and langwidere rules"),
+    "validate": ("pipeline.validate", "check USD files against USD and langwidere rules"),
     "info": ("pipeline.info", "summarize a head, animation or shot file"),
 }
 

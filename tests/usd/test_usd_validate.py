@@ -205,6 +205,24 @@ def test_validate_main_exit_codes(files, tmp_path, capsys):
     assert out["findings"][0]["kind"] == "ValueOutOfRange"
 
 
+def test_validate_takes_several_files(files, tmp_path, capsys):
+    """Every file is checked and said; the worst result is the exit status, an unreadable file
+    says its one line and the others are still checked."""
+    head, _, shot = files
+    assert validate_stage_cli.main([str(head), str(shot)]) == 0
+    assert capsys.readouterr().out.split("\n")[:2] == [f"{head}: clean", f"{shot}: clean"]
+    missing = tmp_path / "missing.usda"
+    assert validate_stage_cli.main([str(missing), str(shot), "--json"]) == 2
+    out = capsys.readouterr()
+    assert out.err.strip() == f"lw validate: error: @{missing}@: no such file"
+    reports = json.loads(out.out)
+    assert [r["file"] for r in reports] == [str(missing), str(shot)]
+    assert "no such file" in reports[0]["error"] and reports[1]["clean"] is True
+    _edit(head, lambda s: s.GetPrimAtPath("/Head/Skin").GetAttribute("lw:hbs:levels").Set(0))
+    assert validate_stage_cli.main([str(shot), str(head)]) == 1
+    assert capsys.readouterr().out.splitlines()[-1].startswith(f"{head}: 1 error(s)")
+
+
 def test_info_main(files, capsys):
     _, _, shot = files
     assert info_stage.main([str(shot)]) == 0
