@@ -33,6 +33,7 @@ __all__ = [
     "spell_number",
     "text_to_words",
     "text_to_timeline",
+    "words_to_timeline",
 ]
 
 
@@ -272,3 +273,55 @@ def text_to_timeline(text: str, *, start: float = 0.0, words_per_minute: float |
     d = np.where(p, d, d * scale)
     ends = start + np.cumsum(d)
     return PhoneTimeline(ends - d, ends, tuple(labels), "text")
+
+
+def _phone_durations(words: list[Word], data: dict) -> tuple[list[str], list[float]]:
+    """ARPAbet labels (no stress digits) and mean durations (s) of ``words`` spoken as one
+    phrase: stress scales a vowel, the last two phones of the phrase are lengthened."""
+    ms, stress = data["phone_ms"], data["stress_factor"]
+    labels: list[str] = []
+    durs: list[float] = []
+    for k, w in enumerate(words):
+        for j, ph in enumerate(w.phones):
+            base = strip_stress(ph)
+            if base not in ARPABET:
+                raise AnimationError(f"word {w.text!r}: expected ARPAbet phones, got {ph!r}")
+            d = ms[base] / 1000.0 * (stress.get(ph[-1], 1.0) if ph[-1].isdigit() else 1.0)
+            if k == len(words) - 1 and j >= len(w.phones) - 2:
+                d *= data["phrase_final_factor"]
+            labels.append(base)
+            durs.append(d)
+    return labels, durs
+
+
+def words_to_timeline(words: PhoneTimeline, *,
+                      lexicon: dict[str, tuple[str, ...]] | None = None) -> PhoneTimeline:
+    """Timed phones for a timed word tier (a TextGrid's ``words``, from an aligner or by hand).
+
+    Each interval's text goes through :func:`text_to_words` (cmudict, then the letter rules),
+    and its phones share the interval in proportion to their mean durations (stress and
+    phrase-final lengthening, as :func:`text_to_timeline` times them). Empty and silence
+    intervals (``""``, ``sil``, ``sp``, ...) and intervals without a word (punctuation) are
+    ``"sil"``.
+    """
+    from lw_usd.anim.timing import _SILENCE
+
+    data = load_phone_data()
+    starts: list[float] = []
+    ends: list[float] = []
+    labels: list[str] = []
+    for s, e, text in zip(words.starts.tolist(), words.ends.tolist(), words.labels):
+        found = [] if text.strip().lower() in _SILENCE else text_to_words(text, lexicon=lexicon)
+        if not found or e <= s:
+            starts.append(s)
+            ends.append(e)
+            labels.append("sil")
+            continue
+        phones, durs = _phone_durations(found, data)
+        edges = s + (e - s) * np.concatenate([[0.0], np.cumsum(durs)]) / float(np.sum(durs))
+        edges[-1] = e
+        starts.extend(edges[:-1].tolist())
+        ends.extend(edges[1:].tolist())
+        labels.extend(phones)
+    return PhoneTimeline(np.asarray(starts, np.float64), np.asarray(ends, np.float64),
+                         tuple(labels), words.source)

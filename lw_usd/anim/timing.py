@@ -314,15 +314,22 @@ def read_textgrid_tiers(path: str | Path, *, clean: bool = True) -> dict[str, Ph
     return tiers
 
 
+def _is_word_tier(name: str) -> bool:
+    return name.strip().lower() in ("word", "words")
+
+
 def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline:
-    """Read the phone tier of a TextGrid.
+    """Read the phone tier of a TextGrid, or make one from its word tier.
 
     Parameters
     ----------
     tier : str, optional
         Tier name; default: the first tier named ``phones``/``phone``/``phonemes``
-        (any case), else the last interval tier. Labels of a phone tier that are not ARPAbet
-        raise an :class:`AnimationWarning` (they are kept; visemes treat them as silence).
+        (any case), else the first named ``words``/``word`` (any case), else the last
+        interval tier. A word tier's text is turned into phones that share each word's
+        interval (:func:`lw_usd.anim.phonemes.words_to_timeline`). Labels of a phone tier
+        that are not ARPAbet raise an :class:`AnimationWarning` (they are kept; visemes
+        treat them as silence).
     """
     path = Path(path)
     tiers = read_textgrid_tiers(path)
@@ -334,7 +341,11 @@ def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline
     if tier is not None:
         tiers = {tier: tiers[tier]}
     name = next((n for n in tiers if n.lower() in ("phones", "phone", "phonemes")),
-                list(tiers)[-1])
+                next((n for n in tiers if _is_word_tier(n)), list(tiers)[-1]))
+    if _is_word_tier(name):
+        from lw_usd.anim.phonemes import words_to_timeline
+
+        return words_to_timeline(read_textgrid_tiers(path, clean=False)[name])
     tl = tiers[name]
     unknown = sorted({lab for lab in tl.labels if lab != "sil" and lab not in ARPABET})
     if unknown and (tier is None or "phon" in name.lower()):

@@ -48,6 +48,14 @@ def test_textgrid_samples():
     assert bobby.labels[1:3] == ("B", "AA")
     words = read_textgrid_tiers(SAMPLES / "audio" / "praatio_bobby_words.TextGrid")
     assert words["word"].labels[1:5] == ("BOBBY", "RIPPED", "THE", "LEDGER")
+    # its word tier made into phones (it has no phone tier) against the aligned phones: the
+    # same phones (the aligner's unknown 'PT' is our P T), each starting within 0.06 s
+    made = read_textgrid(SAMPLES / "audio" / "praatio_bobby_words.TextGrid")
+    aligned = [lab for lab in bobby.labels if lab != "PT"]
+    assert [lab for lab in made.labels if lab not in ("P", "T")] == aligned
+    ours = [i for i, lab in enumerate(made.labels) if lab not in ("P", "T")]
+    theirs = [i for i, lab in enumerate(bobby.labels) if lab != "PT"]
+    assert np.abs(made.starts[ours] - bobby.starts[theirs]).max() < 0.06
 
 
 def test_papagayo_sample():

@@ -154,7 +154,8 @@ def test_textgrid_short_format(tmp_path):
     assert list(tiers) == ["words", "phones"]
     ph = read_textgrid(f)
     assert ph.labels == ("sil", "HH", "AY", "sil")  # stress stripped, empty = sil
-    assert read_textgrid(f, tier="words").labels == ("hi", "sil")
+    assert read_textgrid_tiers(f)["words"].labels == ("hi", "sil")
+    assert read_textgrid(f, tier="words").labels == ("HH", "AY", "sil")  # a word tier: phones
 
 
 def test_textgrid_long_format_with_tabs_and_unknown_label(tmp_path):
@@ -186,7 +187,24 @@ def test_textgrid_round_trip(tmp_path, short):
     u = read_textgrid(f)
     assert u.labels == ("sil", "M", "AA", "sil", "sil")  # gaps filled with silence
     np.testing.assert_allclose(u.starts, [0.0, 0.1, 0.3, 0.5, 0.8])
-    assert read_textgrid(f, tier="words").labels == ("sil", "ma", "sil")
+    assert read_textgrid_tiers(f)["words"].labels == ("sil", "ma", "sil")
+    assert read_textgrid(f, tier="words").labels == ("sil", "M", "AA", "sil")
+
+
+def test_textgrid_word_tier_becomes_phones_within_each_word(tmp_path):
+    """A TextGrid with words and no phones (an aligner's word level, or typed by hand): each
+    word's phones (cmudict) share its interval; gaps and silences stay silence."""
+    f = tmp_path / "w.TextGrid"
+    write_textgrid({"Word": tl([0.1, 0.6, 0.9], [0.5, 0.9, 1.4], ["Hello", "sp", "world!"])}, f,
+                   xmax=1.5)
+    t = read_textgrid(f)
+    assert t.labels == ("sil", "HH", "AH", "L", "OW", "sil", "sil", "W", "ER", "L", "D", "sil")
+    np.testing.assert_allclose(t.starts[1:], t.ends[:-1])          # contiguous
+    np.testing.assert_allclose([t.starts[1], t.ends[4], t.starts[7], t.ends[10]],
+                               [0.1, 0.5, 0.9, 1.4])               # words keep their intervals
+    d = t.ends - t.starts
+    assert d[4] > d[2]                     # the phrase-final vowel is longer than the schwa
+    assert read_textgrid_tiers(f)["Word"].labels[1] == "Hello"   # raw tiers stay as written
 
 
 def test_papagayo_latin1(tmp_path):
