@@ -318,6 +318,12 @@ def _is_word_tier(name: str) -> bool:
     return name.strip().lower() in ("word", "words")
 
 
+def _looks_like_phones(tl: PhoneTimeline) -> bool:
+    """Whether most (80%) of a tier's labels, silences aside, are phones (ARPAbet)."""
+    said = [lab for lab in tl.labels if lab != "sil"]
+    return bool(said) and sum(lab in ARPABET for lab in said) >= 0.8 * len(said)
+
+
 def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline:
     """Read the phone tier of a TextGrid, or make one from its word tier.
 
@@ -325,10 +331,11 @@ def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline
     ----------
     tier : str, optional
         Tier name; default: the first tier named ``phones``/``phone``/``phonemes``
-        (any case), else the first named ``words``/``word`` (any case), else the last
-        interval tier. A word tier's text is turned into phones that share each word's
-        interval (:func:`lw_usd.anim.phonemes.words_to_timeline`). Labels of a phone tier
-        that are not ARPAbet raise an :class:`AnimationWarning` (they are kept; visemes
+        (any case), else the last interval tier if most of its labels are phones, else the
+        first named ``words``/``word`` (any case), else the last. A word tier's text is
+        turned into phones that share each word's interval
+        (:func:`lw_usd.anim.phonemes.words_to_timeline`). Labels of a phone tier that are not
+        ARPAbet raise an :class:`AnimationWarning` (they are kept; visemes
         treat them as silence).
     """
     path = Path(path)
@@ -340,8 +347,11 @@ def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline
                              f"got {tier!r}")
     if tier is not None:
         tiers = {tier: tiers[tier]}
-    name = next((n for n in tiers if n.lower() in ("phones", "phone", "phonemes")),
-                next((n for n in tiers if _is_word_tier(n)), list(tiers)[-1]))
+    name = next((n for n in tiers if n.lower() in ("phones", "phone", "phonemes")), None)
+    if name is None:            # the last tier when it holds phones, else a word tier
+        last = list(tiers)[-1]
+        words = next((n for n in tiers if _is_word_tier(n)), None)
+        name = last if words is None or _looks_like_phones(tiers[last]) else words
     if _is_word_tier(name):
         from lw_usd.anim.phonemes import words_to_timeline
 

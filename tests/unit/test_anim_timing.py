@@ -205,6 +205,10 @@ def test_textgrid_word_tier_becomes_phones_within_each_word(tmp_path):
     d = t.ends - t.starts
     assert d[4] > d[2]                     # the phrase-final vowel is longer than the schwa
     assert read_textgrid_tiers(f)["Word"].labels[1] == "Hello"   # raw tiers stay as written
+    # a phone tier of another name, last (as aligners write it), is still the one taken
+    write_textgrid({"words": tl([0.1], [0.5], ["ma"]),
+                    "segments": tl([0.1, 0.3], [0.3, 0.5], ["M", "AA1"])}, f)
+    assert read_textgrid(f).labels == ("sil", "M", "AA")
 
 
 def test_papagayo_latin1(tmp_path):
