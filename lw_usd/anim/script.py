@@ -427,6 +427,15 @@ def compile_script(source: str | Path | Mapping, resolver: Resolver | None = Non
         frames = make_frames(fps, duration=duration)
     times = frames / fps
     t0, t1 = float(times[0]), float(times[-1])
+    for k, sp in enumerate(speeches):     # speech past the last frame would be cut unsaid
+        said = [i for i, lab in enumerate(sp.visemes.labels) if lab != "sil"]
+        end = float(sp.visemes.ends[said[-1]]) if said else t0
+        if end > t1 + 0.5 / fps:
+            line = f"speech line {k + 1}" if len(speeches) > 1 else "the speech"
+            at = "" if where == "@<dict>@" else f"{where}: "   # a shortcut: no file
+            warnings.warn(f"{at}{line} ends at {end:.2f} s, after the last frame "
+                          f"({t1:.2f} s): its last {end - t1:.2f} s are cut (a longer "
+                          f"duration keeps them)", AnimationWarning, stacklevel=2)
     final = list(tracks)
     for em in doc.get("emotion", []):
         if "intensity" in em:  # a cue; without 'end' it lasts past the last frame

@@ -13,6 +13,7 @@ build = pytest.importorskip("lw_usd.face.build")
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     from lw_usd.anim import compile_script, make_resolver
+    from lw_usd.anim.timing import AnimationWarning
     from lw_usd.face.facs import au_table, emotion_table
     from lw_usd.usd import write_animation, write_head
     from pipeline.demo import demo_script
@@ -20,8 +21,9 @@ def demo(tmp_path_factory):
     d = tmp_path_factory.mktemp("default")
     head = build.build_head("default", samples_per_patch=4)
     write_head(head, d / "head.usda")
-    perf = compile_script(demo_script(1.0), make_resolver(au_table(),
-                                                          emotion_table=emotion_table()))
+    with pytest.warns(AnimationWarning, match="are cut"):   # the demo's line, cut to 1 s
+        perf = compile_script(demo_script(1.0), make_resolver(au_table(),
+                                                              emotion_table=emotion_table()))
     write_animation(perf, d / "anim.usda")
     return d, head, perf
 

@@ -196,6 +196,22 @@ def test_several_utterances():
         compile_script({**doc, "speech": [{"text": "a"}, {}]})
 
 
+def test_speech_cut_by_the_duration_is_said(tmp_path):
+    """A line that runs past the last frame loses its end: one warning says how much (it was
+    cut silently); a line within the take says nothing."""
+    from lw_usd.anim.timing import AnimationWarning
+
+    f = write(tmp_path, 'duration = 0.5\n[speech]\ntext = "a much longer line than this"\n')
+    with pytest.warns(AnimationWarning, match=r"the speech ends at \d+\.\d\d s, after the last "
+                      r"frame \(0\.50 s\): its last \d+\.\d\d s are cut"):
+        compile_script(f)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AnimationWarning)
+        compile_script({"duration": 3.0, "speech": {"text": "short"}})
+
+
 def test_speech_from_timing_file(tmp_path):
     (tmp_path / "cues.tsv").write_text("0.0\tX\n0.2\tA\n0.4\tD\n0.8\tX\n1.0\tX\n")
     f = write(tmp_path, 'fps = 50\nduration = 1.0\n[speech]\ntiming = "cues.tsv"\nlead = 0.0\n')
