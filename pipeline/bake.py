@@ -26,6 +26,7 @@ from pipeline.common import (
     check_inputs,
     check_output,
     check_samples,
+    human_size,
     keep_freed_memory,
     make_parser,
     output_lock,
@@ -354,15 +355,7 @@ def _warn_if_short_of_space(folder: Path, frames: int, per_frame: int) -> None:
     need = frames * per_frame
     if need > free:
         sys.stderr.write(f"lw bake: warning: {frames:,} frames may take up to about "
-                         f"{_size(need)}, and {folder} has {_size(free)} free\n")
-
-
-def _size(n: float) -> str:
-    if n >= 2**30:
-        return f"{n / 2**30:.1f} GB"
-    if n >= 2**20:
-        return f"{n / 2**20:.0f} MB"
-    return f"{n / 2**10:.0f} KB"
+                         f"{human_size(need)}, and {folder} has {human_size(free)} free\n")
 
 
 def run_bake(args) -> dict:

@@ -22,9 +22,11 @@ import time
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
+    available_memory,
     check_inputs,
     check_output,
     check_samples,
+    human_size,
     make_parser,
     print_json,
 )
@@ -108,13 +110,14 @@ def run_blendshapes(args) -> dict:
                  usage="lw blendshapes HEAD --anim ANIM")
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
+    n_frames = len(anim["frames"]) if anim else (len(cache["frames"]) if cache else 0)
+    _warn_if_short_of_memory(head, n_frames, args.samples)
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
                       correctives=args.correctives, tolerance=args.tolerance,
                       names=args.names, budget=args.budget, smoothing=args.smoothing,
                       corrective_inbetweens=("auto" if args.corrective_inbetweens == "auto"
                                              else 0),
                       samples_per_patch=args.samples)
-    n_frames = len(anim["frames"]) if anim else 0
     progress = Progress(n_frames, quiet=args.quiet or not n_frames, label="exact frames ")
 
     def tick(stage_name: str, n: int) -> None:
@@ -135,6 +138,28 @@ def run_blendshapes(args) -> dict:
 
         write_text_atomically(args.report, json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report
+
+
+#: what a frame of the take adds to the rig build's peak memory, per skin point (the exact
+#: frames, their rest-space copies and the residual the correctives are fitted to, with
+#: temporaries): 0.90-0.95 MB a frame for the 18,432-point default head, measured between
+#: 241, 1,201 and 2,401 frames (peak RSS 0.55, 1.46, 2.55 GB)
+BYTES_PER_POINT_FRAME = 52
+BASE_BYTES = 400 * 2**20     # the evaluator, the shapes and the imports
+
+
+def _warn_if_short_of_memory(head, frames: int, samples: int | None) -> None:
+    """One warning when the take looks too long for this machine's memory: the rig is fitted
+    to every frame at once (a take of many minutes needs tens of GB), so the user hears it
+    before the work starts, not from the OOM killer."""
+    s = samples or head.samples_per_patch
+    nu, nv = head.surface.patch_dims
+    need = BASE_BYTES + BYTES_PER_POINT_FRAME * nu * nv * s * s * frames
+    have = available_memory()
+    if have is not None and need > have:
+        sys.stderr.write(f"lw blendshapes: warning: {frames:,} frames may need about "
+                         f"{human_size(need)} of memory, and {human_size(have)} is available; "
+                         f"a shorter take (or --samples) needs less\n")
 
 
 def _warn_over_tolerance(args, report: dict) -> None:

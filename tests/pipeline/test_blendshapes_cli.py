@@ -191,6 +191,26 @@ def test_a_rig_over_the_tolerance_is_warned_of(files, capsys):
     assert capsys.readouterr().err == ""
 
 
+def test_a_take_too_long_for_the_memory_is_warned_of(files, capsys, monkeypatch):
+    """The rig is fitted to every frame at once: a take whose estimate is over the available
+    memory is said before the work starts (one line), and the rig is still made."""
+    d, head = files
+    args = [str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o", str(d / "m.usd"),
+            "--quiet"]
+    need = blendshapes.BASE_BYTES + blendshapes.BYTES_PER_POINT_FRAME * 18 * 4 * 16 * 8
+    monkeypatch.setattr(blendshapes, "available_memory", lambda: need - 1)
+    assert blendshapes.main(args) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["lw blendshapes: warning: 8 frames may need about 400 MB of memory, and "
+                   "400 MB is available; a shorter take (or --samples) needs less"]
+    monkeypatch.setattr(blendshapes, "available_memory", lambda: need)
+    assert blendshapes.main(args) == 0
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(blendshapes, "available_memory", lambda: None)   # cannot tell: quiet
+    assert blendshapes.main(args) == 0
+    assert capsys.readouterr().err == "" and (d / "m.usd").exists()
+
+
 def test_missing_head_exit_2(tmp_path, capsys):
     assert lw(["blendshapes", str(tmp_path / "none.usda"), "-o", str(tmp_path / "r.usd")]) == 2
     assert "no such file" in capsys.readouterr().err
