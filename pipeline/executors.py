@@ -151,6 +151,7 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None):
 
 _POLL = 0.05            # s between looks at a Dask cluster's finished chunks
 NO_WORKER_NOTICE = 30.0  # s between the notices that a Dask cluster has no worker
+_ASK_EVERY = 2.0        # s between asking the scheduler whether it has a worker
 
 
 def _dask_result(fut, address: str):
@@ -190,13 +191,21 @@ class _NoWorkers:
         self.address = getattr(getattr(client, "scheduler", None), "address", None) or "?"
         self.since = None       # when the cluster was first seen without a worker
         self.told = None        # when that was last said
+        self.asked = None       # when the scheduler was last asked
 
     def check(self) -> None:
-        try:
-            n = len(self.client.scheduler_info().get("workers", {}))
+        now = time.monotonic()
+        if self.asked is not None and now - self.asked < _ASK_EVERY:
+            return
+        self.asked = now
+        try:    # one worker's information is enough (a big cluster's all would be a lot)
+            try:
+                info = self.client.scheduler_info(n_workers=1)
+            except TypeError:                 # distributed before n_workers (2025)
+                info = self.client.scheduler_info()
+            n = len(info.get("workers", {}))
         except Exception:  # noqa: BLE001 - a client losing its scheduler raises on result()
             return
-        now = time.monotonic()
         if n:
             self.since = self.told = None
             return
