@@ -298,8 +298,15 @@ def write_floor_layer(path: str | os.PathLike, data: ChunkData, *, head_prim: st
     return target
 
 
-def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
+def compose_layers(paths: Sequence[str | os.PathLike], *, timed: int | None = None
+                   ) -> Usd.Stage:
     """An in-memory stage whose root sublayers ``paths`` (strongest first), as a shot does.
+
+    The root plays at the rate of the animation layers, the first ``timed`` paths (default:
+    all but the last, the head): the first of them that authors ``timeCodesPerSecond``, else
+    24, as :func:`animation_range` and so the shot's root. USD scales a sublayer authored at
+    another rate to the root's, so without this a 60 fps take read through a 24 fps root had
+    its samples at 0.4 times their frame codes.
 
     Raises the adapter's errors for missing files, non-USD files and composition errors.
     """
@@ -312,6 +319,11 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
         if not Path(os.fspath(p)).exists():  # pragma: no cover - open_stage raised
             raise FileNotFound(f"@{p}@: no such file")
     layer = Sdf.Layer.CreateAnonymous(".usda")
+    n_timed = len(paths) - 1 if timed is None else timed
+    rate = next((float(st.GetRootLayer().timeCodesPerSecond) for st in opened[:n_timed]
+                 if st.GetRootLayer().HasTimeCodesPerSecond()), 24.0)
+    layer.timeCodesPerSecond = rate
+    layer.framesPerSecond = rate
     layer.subLayerPaths = [os.fspath(Path(os.fspath(p)).absolute()) for p in paths]
     stage = open_stage(Usd.Stage.Open(layer))
     del opened

@@ -64,6 +64,45 @@ def test_baked_points_equal_the_evaluator(small_shot_inputs, tmp_path):
         assert np.allclose(ext, block.extent[t])
 
 
+@pytest.mark.parametrize("chunk", ["3", "100"])
+def test_an_animation_at_another_rate_bakes_frame_for_frame(small_shot_inputs, tmp_path, chunk):
+    """A 60 fps take (an ARKit capture) bakes each of its frames, as a 24 fps one with the same
+    samples does: the shot plays at 60. The bake read it through a 24 fps root, which USD
+    scales it to: the face played the take in its first 40% of frames, then held still."""
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+
+    head, _ = small_shot_inputs
+    shots = {}
+    for fps in (24.0, 60.0):
+        anim = tmp_path / f"anim{fps:g}.usda"
+        write_animation(make_small_performance(9, fps=fps), anim)
+        shots[fps] = tmp_path / f"s{fps:g}.usd"
+        bake_ok(head, anim, shots[fps], "--chunk", chunk)
+    from pxr import Usd
+
+    assert Usd.Stage.Open(str(shots[60.0])).GetTimeCodesPerSecond() == 60.0
+    for t in range(9):
+        np.testing.assert_array_equal(_points(shots[24.0], t), _points(shots[60.0], t))
+    assert not np.array_equal(_points(shots[60.0], 7), _points(shots[60.0], 8))
+
+
+def test_a_rig_of_an_animation_at_another_rate_keeps_its_frames(small_shot_inputs, tmp_path):
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+    from lw_usd.usd.rig_io import read_rig
+
+    head, _ = small_shot_inputs
+    anim = tmp_path / "anim60.usda"
+    write_animation(make_small_performance(9, fps=60.0), anim)
+    assert main(["blendshapes", str(head), "--anim", str(anim), "-o", str(tmp_path / "r.usd"),
+                 "--quiet"]) == 0
+    rig = read_rig(tmp_path / "r.usd")
+    assert rig["fps"] == 60.0 and list(rig["frames"]) == list(range(9))
+
+
 def test_validate_is_clean_on_shots(small_shot_inputs, tmp_path):
     from lw_usd.usd import validate_stage
 
