@@ -8,12 +8,17 @@ carries the baked values: inline for one chunk, else one crate file per chunk in
 ``SHOT.chunks/`` stitched with value clips. A rerun recomputes only chunks that are missing,
 damaged or computed from other inputs, so an interrupted bake resumes; the result equals an
 uninterrupted bake byte for byte, whatever the number of workers.
+
+``--fps`` other than the animation's rate resamples it (linearly between its samples, as USD
+interpolates them): the shot lasts as long as the animation, ``--frames`` counts the shot's
+frames, and USD scales the animation layers' own samples and sound to the shot's rate.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import os
 import sys
 import time
@@ -59,9 +64,10 @@ def _parser():
     p.add_argument("head", help="head asset (.usda/.usd)")
     p.add_argument("anims", nargs="*", help="animation layers, strongest first")
     p.add_argument("-o", "--output", required=True, help="shot root layer to write (.usd)")
-    p.add_argument("--frames", metavar="A:B", help="inclusive frame range (default: the "
-                   "animation's start..end)")
-    p.add_argument("--fps", type=float, help="timeCodesPerSecond (default: the animation's)")
+    p.add_argument("--frames", metavar="A:B", help="inclusive frame range of the shot "
+                   "(default: the animation's start..end)")
+    p.add_argument("--fps", type=float, help="the shot's frames per second (default: the "
+                   "animation's; another rate resamples it)")
     p.add_argument("--form", choices=("mesh", "cage"), default="mesh",
                    help="mesh: tessellated points+normals; cage: the finest control net as a "
                    "catmullClark mesh whose limit is the exact spline surface")
@@ -253,7 +259,9 @@ def _job(spec: BakeSpec, stage=None, head=None):
         stage = _compose(spec.head, spec.anims) if stage is None else stage
         head = read_head(stage) if head is None else head
         frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
-        anim = read_animation(stage, None, frames)
+        # the shot's frames at the animation's time codes (the stage plays at its rate)
+        rate = float(stage.GetTimeCodesPerSecond()) / spec.fps
+        anim = read_animation(stage, None, frames if rate == 1.0 else frames * rate)
         ev = _evaluator(head, spec.form, spec.samples)
         # checked whole (one warning for a take with activations outside [0, 1], not one a
         # block); the clamped values are what every block would clamp to
@@ -381,6 +389,12 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     from lw_usd.usd.shot_io import animation_range
 
     rng = animation_range(args.anims)
+    fps = float(args.fps or (rng[2] if rng else 24.0))
+    if not 0 < fps < float("inf"):
+        raise UsageError(f"--fps: expected a rate > 0, got {args.fps}")
+    if rng and fps != rng[2]:         # the animation's range in the shot's frames
+        scale = fps / rng[2]
+        rng = (math.ceil(rng[0] * scale - 1e-9), math.floor(rng[1] * scale + 1e-9), fps)
     first, last = _frame_range(args, rng)
     if args.workers > 1 and not args.scheduler and len(plan_chunks(first, last, args.chunk)) > 1:
         start_forkserver()            # while this process reads the head and the animation
@@ -388,9 +402,6 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
         sys.stderr.write(f"lw bake: warning: frames {first}..{last} reach past the animation's "
                          f"{rng[0]:g}..{rng[1]:g}; frames outside it hold its first or last "
                          f"pose\n")
-    fps = float(args.fps or (rng[2] if rng else 24.0))
-    if not fps > 0:
-        raise UsageError(f"--fps: expected > 0, got {fps}")
     from lw_usd.usd import read_head
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message

@@ -88,6 +88,37 @@ def test_an_animation_at_another_rate_bakes_frame_for_frame(small_shot_inputs, t
     assert not np.array_equal(_points(shots[60.0], 7), _points(shots[60.0], 8))
 
 
+def test_fps_resamples_the_animation(small_shot_inputs, tmp_path):
+    """--fps 48 of a 24 fps animation: the shot lasts as long (frames 0..16 for 0..8), its
+    even frames are the animation's frames exactly, the odd ones lie between (linear, as USD
+    interpolates), and the animation's own samples compose at the shot's rate. It used to
+    retag the rate: the face played twice as fast as the animation's samples and sound."""
+    from pxr import Usd
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+
+    head, _ = small_shot_inputs
+    anim = tmp_path / "anim.usda"
+    write_animation(make_small_performance(9), anim)
+    bake_ok(head, anim, tmp_path / "s24.usd", "--chunk", "4")
+    bake_ok(head, anim, tmp_path / "s48.usd", "--chunk", "4", "--fps", "48")
+    stage = Usd.Stage.Open(str(tmp_path / "s48.usd"))
+    assert (stage.GetTimeCodesPerSecond(), stage.GetEndTimeCode()) == (48.0, 16.0)
+    jaw = stage.GetPrimAtPath("/Head").GetAttribute("lw:jaw:open")
+    assert jaw.GetTimeSamples()[-1] == 16.0 and jaw.Get(16.0) == pytest.approx(10.0)
+    for k in range(9):
+        np.testing.assert_array_equal(_points(tmp_path / "s48.usd", 2 * k),
+                                      _points(tmp_path / "s24.usd", k))
+    mid = _world(tmp_path / "s48.usd", 5, "/Head/TeethLower")
+    lo, hi = (_world(tmp_path / "s24.usd", t, "/Head/TeethLower") for t in (2, 3))
+    assert np.all(np.minimum(lo, hi) - 1e-9 <= mid) and np.all(mid <= np.maximum(lo, hi) + 1e-9)
+    assert not np.allclose(mid, lo) and not np.allclose(mid, hi)
+    bake_ok(head, anim, tmp_path / "part.usd", "--fps", "48", "--frames", "4:6")  # shot frames
+    np.testing.assert_array_equal(_points(tmp_path / "part.usd", 4),
+                                  _points(tmp_path / "s24.usd", 2))
+
+
 def test_a_rig_of_an_animation_at_another_rate_keeps_its_frames(small_shot_inputs, tmp_path):
     from usd_fixtures import make_small_performance
 
