@@ -499,15 +499,16 @@ def animation_range(paths: Sequence[str | os.PathLike]) -> tuple[int, int, float
     """The frame range and frames per second the animation layers author.
 
     The union of their ``startTimeCode .. endTimeCode`` (or of their time samples when a layer
-    has no range), and the first layer's ``timeCodesPerSecond``; None without any.
+    has no range), in the time codes of the first layer that authors ``timeCodesPerSecond``
+    (a layer at another rate is scaled to it, as USD composes it under a root at that rate),
+    and that rate (24 when none authors one); None without any.
     """
-    lo, hi, fps = None, None, None
-    for p in paths:
-        layer = Sdf.Layer.FindOrOpen(os.fspath(p))
-        if layer is None:  # pragma: no cover - callers opened the stage already
-            continue
-        if fps is None and layer.HasTimeCodesPerSecond():
-            fps = float(layer.timeCodesPerSecond)
+    layers = [layer for layer in (Sdf.Layer.FindOrOpen(os.fspath(p)) for p in paths)
+              if layer is not None]
+    fps = next((float(layer.timeCodesPerSecond) for layer in layers
+                if layer.HasTimeCodesPerSecond()), 24.0)
+    lo, hi = None, None
+    for layer in layers:
         if layer.HasStartTimeCode() and layer.HasEndTimeCode():
             a, b = float(layer.startTimeCode), float(layer.endTimeCode)
         else:
@@ -515,8 +516,9 @@ def animation_range(paths: Sequence[str | os.PathLike]) -> tuple[int, int, float
             if not times:
                 continue
             a, b = times[0], times[-1]
-        lo = a if lo is None else min(lo, a)
-        hi = b if hi is None else max(hi, b)
+        scale = fps / float(layer.timeCodesPerSecond)    # 1 but for a layer at another rate
+        lo = a * scale if lo is None else min(lo, a * scale)
+        hi = b * scale if hi is None else max(hi, b * scale)
     if lo is None:
         return None
-    return int(np.floor(lo)), int(np.ceil(hi)), fps or 24.0
+    return int(np.floor(lo + 1e-9)), int(np.ceil(hi - 1e-9)), fps

@@ -119,6 +119,22 @@ def test_fps_resamples_the_animation(small_shot_inputs, tmp_path):
                                   _points(tmp_path / "s24.usd", 2))
 
 
+def test_the_animation_range_of_layers_at_two_rates(tmp_path):
+    """The range is in the time codes of the first layer's rate: a 24 fps layer of 0..8 under
+    a 60 fps one reaches 60 fps frame 20, as USD composes it under a 60 fps root."""
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+    from lw_usd.usd.shot_io import animation_range
+
+    write_animation(make_small_performance(9, fps=60.0), tmp_path / "a60.usda")
+    write_animation(make_small_performance(9), tmp_path / "a24.usda")
+    a60, a24 = tmp_path / "a60.usda", tmp_path / "a24.usda"
+    assert animation_range([a60, a24]) == (0, 20, 60.0)
+    assert animation_range([a24, a60]) == (0, 8, 24.0)
+    assert animation_range([a60]) == (0, 8, 60.0)
+
+
 def test_a_rig_of_an_animation_at_another_rate_keeps_its_frames(small_shot_inputs, tmp_path):
     from usd_fixtures import make_small_performance
 
