@@ -298,15 +298,21 @@ def write_floor_layer(path: str | os.PathLike, data: ChunkData, *, head_prim: st
     return target
 
 
+def _authors_rate(layer: Sdf.Layer) -> bool:
+    """Whether a layer says its rate: ``timeCodesPerSecond``, or ``framesPerSecond``, which
+    USD then takes for it (``layer.timeCodesPerSecond`` falls back to it)."""
+    return layer.HasTimeCodesPerSecond() or layer.HasFramesPerSecond()
+
+
 def compose_layers(paths: Sequence[str | os.PathLike], *, timed: int | None = None
                    ) -> Usd.Stage:
     """An in-memory stage whose root sublayers ``paths`` (strongest first), as a shot does.
 
     The root plays at the rate of the animation layers, the first ``timed`` paths (default:
-    all but the last, the head): the first of them that authors ``timeCodesPerSecond``, else
-    24, as :func:`animation_range` and so the shot's root. USD scales a sublayer authored at
-    another rate to the root's, so without this a 60 fps take read through a 24 fps root had
-    its samples at 0.4 times their frame codes.
+    all but the last, the head): the first of them that authors ``timeCodesPerSecond`` (or
+    only ``framesPerSecond``), else 24, as :func:`animation_range` and so the shot's root.
+    USD scales a sublayer authored at another rate to the root's, so without this a 60 fps
+    take read through a 24 fps root had its samples at 0.4 times their frame codes.
 
     Raises the adapter's errors for missing files, non-USD files and composition errors.
     """
@@ -321,7 +327,7 @@ def compose_layers(paths: Sequence[str | os.PathLike], *, timed: int | None = No
     layer = Sdf.Layer.CreateAnonymous(".usda")
     n_timed = len(paths) - 1 if timed is None else timed
     rate = next((float(st.GetRootLayer().timeCodesPerSecond) for st in opened[:n_timed]
-                 if st.GetRootLayer().HasTimeCodesPerSecond()), 24.0)
+                 if _authors_rate(st.GetRootLayer())), 24.0)
     layer.timeCodesPerSecond = rate
     layer.framesPerSecond = rate
     layer.subLayerPaths = [os.fspath(Path(os.fspath(p)).absolute()) for p in paths]
@@ -500,13 +506,13 @@ def animation_range(paths: Sequence[str | os.PathLike]) -> tuple[int, int, float
 
     The union of their ``startTimeCode .. endTimeCode`` (or of their time samples when a layer
     has no range), in the time codes of the first layer that authors ``timeCodesPerSecond``
-    (a layer at another rate is scaled to it, as USD composes it under a root at that rate),
-    and that rate (24 when none authors one); None without any.
+    (or only ``framesPerSecond``; a layer at another rate is scaled to it, as USD composes it
+    under a root at that rate), and that rate (24 when none authors one); None without any.
     """
     layers = [layer for layer in (Sdf.Layer.FindOrOpen(os.fspath(p)) for p in paths)
               if layer is not None]
-    fps = next((float(layer.timeCodesPerSecond) for layer in layers
-                if layer.HasTimeCodesPerSecond()), 24.0)
+    fps = next((float(layer.timeCodesPerSecond) for layer in layers if _authors_rate(layer)),
+               24.0)
     lo, hi = None, None
     for layer in layers:
         if layer.HasStartTimeCode() and layer.HasEndTimeCode():

@@ -133,6 +133,20 @@ def test_the_animation_range_of_layers_at_two_rates(tmp_path):
     assert animation_range([a60, a24]) == (0, 20, 60.0)
     assert animation_range([a24, a60]) == (0, 8, 24.0)
     assert animation_range([a60]) == (0, 8, 60.0)
+    # a layer that says only framesPerSecond (some exporters): USD takes it for its rate
+    from pxr import Sdf
+
+    layer = Sdf.Layer.FindOrOpen(str(a60))
+    layer.ClearTimeCodesPerSecond()
+    layer.framesPerSecond = 60.0
+    layer.Save()
+    assert animation_range([a60, a24]) == (0, 20, 60.0)
+    from lw_usd.usd.shot_io import compose_layers
+
+    stage = compose_layers([a60, a24])
+    assert stage.GetTimeCodesPerSecond() == 60.0
+    jaw = stage.GetPrimAtPath("/Head").GetAttribute("lw:jaw:open")
+    assert jaw.GetTimeSamples() == [float(f) for f in range(9)]   # not scaled to 0..3.2
 
 
 def test_a_rig_of_an_animation_at_another_rate_keeps_its_frames(small_shot_inputs, tmp_path):
