@@ -98,7 +98,9 @@ def check_inputs(stage, head_file: str | os.PathLike, anim_files, *, tool: str,
     - an animation layer that animates prims none of which is the head (written for another
       head prim path) moves nothing: said in one warning;
     - a blend-shape rig given as an animation layer is refused: it animates no muscle, and
-      its SkelRoot would turn the shot's head into a skinned rig.
+      its SkelRoot would turn the shot's head into a skinned rig;
+    - muscles an animation drives that the head does not have (a misspelt name, another
+      rig's) move nothing: said in one warning per layer.
     """
     from lw_usd.usd.head_read import find_head
     from lw_usd.usd.rig_io import rig_layers
@@ -120,6 +122,17 @@ def check_inputs(stage, head_file: str | os.PathLike, anim_files, *, tool: str,
         shown = ", ".join(f"<{r}>" for r in roots[:3]) + (", ..." if len(roots) > 3 else "")
         sys.stderr.write(f"{tool}: warning: @{path}@ animates {shown}, not the head <{head}>: "
                          f"it moves nothing (write it with lw anim --head-prim {head})\n")
+    from lw_usd.usd.anim_io import unknown_muscles
+
+    unknown = unknown_muscles(prim)
+    by_layer: dict[str, list[str]] = {}
+    for name, path in unknown:
+        by_layer.setdefault(path, []).append(name)
+    for path, names in by_layer.items():
+        shown = ", ".join(names[:5]) + (f", ... ({len(names)} in all)" if len(names) > 5 else "")
+        sys.stderr.write(f"{tool}: warning: @{path}@ drives muscles the head <{head}> does not "
+                         f"have, which move nothing: {shown} (the head's muscles: lw info "
+                         f"HEAD)\n")
 
 
 def _lock(fd: int) -> bool:

@@ -47,7 +47,8 @@ from lw_usd.usd.stage_io import (
     tf_errors,
 )
 
-__all__ = ["write_animation", "read_animation", "POSE_ATTRIBUTES", "ACTIVATION", "AUDIO_NAME"]
+__all__ = ["write_animation", "read_animation", "unknown_muscles", "POSE_ATTRIBUTES",
+           "ACTIVATION", "AUDIO_NAME"]
 
 #: pose attribute of each performance key, and its per-frame shape
 POSE_ATTRIBUTES = {"jaw": ("lw:jaw:open", ()), "neck": ("lw:neck:rotate", (3,)),
@@ -334,6 +335,20 @@ def _find_anim_head(stage: Usd.Stage, head_prim) -> Usd.Prim:
         raise MissingPrim(f"@{label}@: expected one head prim (LwFaceAPI, or </Head>), "
                           f"got {got}; choose one with head_prim")
     return prim
+
+
+def unknown_muscles(head: Usd.Prim) -> list[tuple[str, str]]:
+    """``(name, layer path)`` of what an animation drives under ``<head>/Muscles`` that is not
+    one of the head's muscles (no ``LwMuscleAPI``: a misspelt name, or another rig's), with
+    the strongest layer that drives it; the bake and the rig ignore them."""
+    out = []
+    for name, prim in _muscle_prims(head).items():
+        if MUSCLE_API in applied_schemas(prim):
+            continue
+        attr = prim.GetAttribute(ACTIVATION)
+        stack = attr.GetPropertyStack(Usd.TimeCode.Default()) if attr else []
+        out.append((name, stack[0].layer.realPath if stack else ""))
+    return sorted(out)
 
 
 def _muscle_prims(head: Usd.Prim) -> dict[str, Usd.Prim]:

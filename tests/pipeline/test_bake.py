@@ -119,6 +119,25 @@ def test_fps_resamples_the_animation(small_shot_inputs, tmp_path):
                                   _points(tmp_path / "s24.usd", 2))
 
 
+def test_muscles_the_head_does_not_have_are_warned_of(small_shot_inputs, tmp_path, capsys):
+    """A misspelt muscle (or another rig's) moved nothing without a word."""
+    from usd_fixtures import make_small_performance
+
+    from lw_usd.usd import write_animation
+
+    head, anim = small_shot_inputs
+    perf = make_small_performance(5)
+    perf["muscles"]["ZygomaticMajr_L"] = perf["muscles"].pop("ZygomaticMajor_L")
+    bad = tmp_path / "typo.usda"
+    write_animation(perf, bad)
+    assert main(["bake", str(head), str(bad), "-o", str(tmp_path / "s.usd"), "--quiet"]) == 0
+    assert capsys.readouterr().err.strip() == (
+        f"lw bake: warning: @{bad}@ drives muscles the head </Head> does not have, which move "
+        f"nothing: ZygomaticMajr_L (the head's muscles: lw info HEAD)")
+    assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "t.usd"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
 def test_the_animation_range_of_layers_at_two_rates(tmp_path):
     """The range is in the time codes of the first layer's rate: a 24 fps layer of 0..8 under
     a 60 fps one reaches 60 fps frame 20, as USD composes it under a 60 fps root."""
