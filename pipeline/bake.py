@@ -389,7 +389,7 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     from lw_usd.usd.shot_io import animation_range
 
     rng = animation_range(args.anims)
-    fps = float(args.fps or (rng[2] if rng else 24.0))
+    fps = float(args.fps if args.fps is not None else (rng[2] if rng else 24.0))
     if not 0 < fps < float("inf"):
         raise UsageError(f"--fps: expected a rate > 0, got {args.fps}")
     if rng and fps != rng[2]:         # the animation's range in the shot's frames

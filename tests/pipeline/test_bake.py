@@ -168,6 +168,17 @@ def test_the_animation_range_of_layers_at_two_rates(tmp_path):
     assert jaw.GetTimeSamples() == [float(f) for f in range(9)]   # not scaled to 0..3.2
 
 
+@pytest.mark.parametrize("fps", ["0", "-24", "nan", "inf"])
+def test_a_rate_that_is_no_rate_is_refused(small_shot_inputs, tmp_path, capsys, fps):
+    """--fps 0 used to bake at the animation's rate without a word."""
+    head, anim = small_shot_inputs
+    out = tmp_path / "s.usd"
+    assert main(["bake", str(head), str(anim), "-o", str(out), "--fps", fps]) == 2
+    assert capsys.readouterr().err.strip() == (f"lw bake: error: --fps: expected a rate > 0, "
+                                               f"got {float(fps)}")
+    assert not out.exists()
+
+
 def test_a_rig_of_an_animation_at_another_rate_keeps_its_frames(small_shot_inputs, tmp_path):
     from usd_fixtures import make_small_performance
 
