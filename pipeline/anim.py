@@ -127,6 +127,8 @@ def build_performance(args, audio_path: str | os.PathLike | None = None):
         raise UsageError("give an animation SCRIPT or --duration SECONDS")
     if not args.duration > 0:
         raise UsageError(f"--duration: expected > 0 seconds, got {args.duration}")
+    if args.seed < 0:       # the script's check would name a '<dict>' instead of the option
+        raise UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
     emotions = [parse_emotion_option(e) for e in args.emotion]
     mode = _audio_mode(args)
     if mode == "auto" and args.say and (audio_path is None or find_espeak() is None):

@@ -50,6 +50,8 @@ def test_help_is_lazy():
     (["anim", "-o", "x.usda"], "give an animation SCRIPT or --duration"),
     (["anim", "--duration", "1", "--emotion", "joy", "-o", "x.usda"], "happiness"),
     (["anim", "--duration", "-1", "-o", "x.usda"], "duration"),
+    (["anim", "--duration", "1", "--seed", "-1", "-o", "x.usda"],
+     "lw anim: error: --seed: expected an integer >= 0, got -1"),
     (["anim", "missing.toml", "-o", "x.usda"], "@missing.toml@"),
     (["preview", "missing.usd", "-o", "x.png"], "missing.usd"),
     (["bake", "missing.usda", "-o", "x.usd"], "missing.usda"),
