@@ -151,6 +151,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.audio not in (None, "auto", "none"):
         inputs.append(args.audio)
     out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
+    from lw_usd.errors import UsageError, UsdError
+    from lw_usd.usd.naming import make_prim_path
+
+    try:                # before the take is compiled (minutes for a long one), with its name
+        make_prim_path(args.head_prim)
+    except UsdError:
+        raise UsageError(f"--head-prim: expected an absolute prim path such as '/Head', got "
+                         f"{args.head_prim!r}") from None
     wav = out.with_suffix(".wav")  # 'auto' speech; compile_script refuses to overwrite inputs
     with warnings.catch_warnings(record=True) as caught:
         from lw_usd.anim.timing import AnimationWarning

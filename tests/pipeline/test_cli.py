@@ -52,6 +52,8 @@ def test_help_is_lazy():
     (["anim", "--duration", "-1", "-o", "x.usda"], "duration"),
     (["anim", "--duration", "1", "--seed", "-1", "-o", "x.usda"],
      "lw anim: error: --seed: expected an integer >= 0, got -1"),
+    (["anim", "--duration", "1", "--head-prim", "Head", "-o", "x.usda"],
+     "lw anim: error: --head-prim: expected an absolute prim path such as '/Head', got 'Head'"),
     (["anim", "missing.toml", "-o", "x.usda"], "@missing.toml@"),
     (["preview", "missing.usd", "-o", "x.png"], "missing.usd"),
     (["bake", "missing.usda", "-o", "x.usd"], "missing.usda"),
