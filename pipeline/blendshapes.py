@@ -18,6 +18,7 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 
 from pipeline.common import (
     USD_SUFFIXES,
@@ -103,7 +104,10 @@ def run_blendshapes(args) -> dict:
     inputs = [args.head, *args.anim] + ([args.solve] if args.solve else [])
     out = check_output(args.output, inputs, suffixes=USD_SUFFIXES)
     if args.report:
-        check_output(args.report, inputs)
+        report_out = check_output(args.report, inputs)
+        if Path(report_out).resolve() == Path(out).resolve():
+            raise UsageError(f"--report: @{args.report}@ is the rig's own output (-o); expected "
+                             f"another file, e.g. {Path(out).with_suffix('.json').name}")
     stage = compose_layers([*args.anim, args.head])
     head = read_head(stage)
     check_inputs(stage, args.head, args.anim, tool="lw blendshapes",

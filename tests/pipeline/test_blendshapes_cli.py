@@ -211,6 +211,18 @@ def test_a_take_too_long_for_the_memory_is_warned_of(files, capsys, monkeypatch)
     assert capsys.readouterr().err == "" and (d / "m.usd").exists()
 
 
+def test_a_report_over_the_rig_is_refused(files, capsys):
+    """--report naming the rig's own output wrote the JSON over the rig, with exit 0."""
+    d, _ = files
+    out = d / "same.usd"
+    assert lw(["blendshapes", str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+               str(out), "--report", str(out), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"lw blendshapes: error: --report: @{out}@ is the rig's own output (-o); expected "
+        f"another file, e.g. same.json")
+    assert not out.exists()
+
+
 def test_missing_head_exit_2(tmp_path, capsys):
     assert lw(["blendshapes", str(tmp_path / "none.usda"), "-o", str(tmp_path / "r.usd")]) == 2
     assert "no such file" in capsys.readouterr().err
