@@ -245,22 +245,14 @@ def text_to_timeline(text: str, *, start: float = 0.0, words_per_minute: float |
     words = text_to_words(text, lexicon=lexicon)
     if not words:
         return PhoneTimeline(np.zeros(0), np.zeros(0), (), "text")
-    ms, stress = data["phone_ms"], data["stress_factor"]
     labels: list[str] = []
     durs: list[float] = []
     is_pause: list[bool] = []
     for k, w in enumerate(words):
-        final = w.pause > 0 or k == len(words) - 1
-        for j, ph in enumerate(w.phones):
-            base = strip_stress(ph)
-            if base not in ARPABET:
-                raise AnimationError(f"word {w.text!r}: expected ARPAbet phones, got {ph!r}")
-            d = ms[base] / 1000.0 * (stress.get(ph[-1], 1.0) if ph[-1].isdigit() else 1.0)
-            if final and j >= len(w.phones) - 2:
-                d *= data["phrase_final_factor"]
-            labels.append(base)
-            durs.append(d)
-            is_pause.append(False)
+        phones, times = _word_phones(w, data, final=w.pause > 0 or k == len(words) - 1)
+        labels += phones
+        durs += times
+        is_pause += [False] * len(phones)
         if w.pause > 0 and k < len(words) - 1:
             labels.append("sil")
             durs.append(w.pause)
@@ -275,22 +267,21 @@ def text_to_timeline(text: str, *, start: float = 0.0, words_per_minute: float |
     return PhoneTimeline(ends - d, ends, tuple(labels), "text")
 
 
-def _phone_durations(words: list[Word], data: dict) -> tuple[list[str], list[float]]:
-    """ARPAbet labels (no stress digits) and mean durations (s) of ``words`` spoken as one
-    phrase: stress scales a vowel, the last two phones of the phrase are lengthened."""
+def _word_phones(w: Word, data: dict, *, final: bool) -> tuple[list[str], list[float]]:
+    """A word's ARPAbet labels (no stress digits) and mean durations (s): stress scales a
+    vowel, and the last two phones of a phrase-final word are lengthened."""
     ms, stress = data["phone_ms"], data["stress_factor"]
     labels: list[str] = []
     durs: list[float] = []
-    for k, w in enumerate(words):
-        for j, ph in enumerate(w.phones):
-            base = strip_stress(ph)
-            if base not in ARPABET:
-                raise AnimationError(f"word {w.text!r}: expected ARPAbet phones, got {ph!r}")
-            d = ms[base] / 1000.0 * (stress.get(ph[-1], 1.0) if ph[-1].isdigit() else 1.0)
-            if k == len(words) - 1 and j >= len(w.phones) - 2:
-                d *= data["phrase_final_factor"]
-            labels.append(base)
-            durs.append(d)
+    for j, ph in enumerate(w.phones):
+        base = strip_stress(ph)
+        if base not in ARPABET:
+            raise AnimationError(f"word {w.text!r}: expected ARPAbet phones, got {ph!r}")
+        d = ms[base] / 1000.0 * (stress.get(ph[-1], 1.0) if ph[-1].isdigit() else 1.0)
+        if final and j >= len(w.phones) - 2:
+            d *= data["phrase_final_factor"]
+        labels.append(base)
+        durs.append(d)
     return labels, durs
 
 
@@ -317,7 +308,11 @@ def words_to_timeline(words: PhoneTimeline, *,
             ends.append(e)
             labels.append("sil")
             continue
-        phones, durs = _phone_durations(found, data)
+        phones, durs = [], []             # the interval's words spoken as one phrase
+        for k, w in enumerate(found):
+            p, d = _word_phones(w, data, final=k == len(found) - 1)
+            phones += p
+            durs += d
         edges = s + (e - s) * np.concatenate([[0.0], np.cumsum(durs)]) / float(np.sum(durs))
         edges[-1] = e
         starts.extend(edges[:-1].tolist())
