@@ -261,7 +261,7 @@ def _job(spec: BakeSpec, stage=None, head=None):
         frames = np.arange(spec.frames[0], spec.frames[1] + 1, dtype=np.float64)
         # the shot's frames at the animation's time codes (the stage plays at its rate)
         rate = float(stage.GetTimeCodesPerSecond()) / spec.fps
-        anim = read_animation(stage, None, frames if rate == 1.0 else frames * rate)
+        anim = read_animation(stage, None, frames * rate)      # exact when the rate is 1
         ev = _evaluator(head, spec.form, spec.samples)
         # checked whole (one warning for a take with activations outside [0, 1], not one a
         # block); the clamped values are what every block would clamp to

@@ -298,19 +298,19 @@ def write_floor_layer(path: str | os.PathLike, data: ChunkData, *, head_prim: st
     return target
 
 
-def _authors_rate(layer: Sdf.Layer) -> bool:
-    """Whether a layer says its rate: ``timeCodesPerSecond``, or ``framesPerSecond``, which
-    USD then takes for it (``layer.timeCodesPerSecond`` falls back to it)."""
-    return layer.HasTimeCodesPerSecond() or layer.HasFramesPerSecond()
+def _layers_rate(layers: Sequence[Sdf.Layer]) -> float:
+    """The rate of animation layers: that of the first one that says it
+    (``timeCodesPerSecond``, or only ``framesPerSecond``, which USD then takes for it and
+    ``layer.timeCodesPerSecond`` falls back to), else 24."""
+    return next((float(layer.timeCodesPerSecond) for layer in layers
+                 if layer.HasTimeCodesPerSecond() or layer.HasFramesPerSecond()), 24.0)
 
 
-def compose_layers(paths: Sequence[str | os.PathLike], *, timed: int | None = None
-                   ) -> Usd.Stage:
+def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     """An in-memory stage whose root sublayers ``paths`` (strongest first), as a shot does.
 
-    The root plays at the rate of the animation layers, the first ``timed`` paths (default:
-    all but the last, the head): the first of them that authors ``timeCodesPerSecond`` (or
-    only ``framesPerSecond``), else 24, as :func:`animation_range` and so the shot's root.
+    The root plays at the rate of the animation layers, all paths but the last (the head),
+    as :func:`animation_range` gives it and so the shot's root.
     USD scales a sublayer authored at another rate to the root's, so without this a 60 fps
     take read through a 24 fps root had its samples at 0.4 times their frame codes.
 
@@ -325,9 +325,7 @@ def compose_layers(paths: Sequence[str | os.PathLike], *, timed: int | None = No
         if not Path(os.fspath(p)).exists():  # pragma: no cover - open_stage raised
             raise FileNotFound(f"@{p}@: no such file")
     layer = Sdf.Layer.CreateAnonymous(".usda")
-    n_timed = len(paths) - 1 if timed is None else timed
-    rate = next((float(st.GetRootLayer().timeCodesPerSecond) for st in opened[:n_timed]
-                 if _authors_rate(st.GetRootLayer())), 24.0)
+    rate = _layers_rate([st.GetRootLayer() for st in opened[:-1]])
     layer.timeCodesPerSecond = rate
     layer.framesPerSecond = rate
     layer.subLayerPaths = [os.fspath(Path(os.fspath(p)).absolute()) for p in paths]
@@ -511,8 +509,7 @@ def animation_range(paths: Sequence[str | os.PathLike]) -> tuple[int, int, float
     """
     layers = [layer for layer in (Sdf.Layer.FindOrOpen(os.fspath(p)) for p in paths)
               if layer is not None]
-    fps = next((float(layer.timeCodesPerSecond) for layer in layers if _authors_rate(layer)),
-               24.0)
+    fps = _layers_rate(layers)
     lo, hi = None, None
     for layer in layers:
         if layer.HasStartTimeCode() and layer.HasEndTimeCode():
