@@ -27,6 +27,7 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from lw_usd.errors import MissingPrim, WrongLength
+from lw_usd.usd.arrays import to_vt
 from lw_usd.usd.naming import make_prim_name
 from lw_usd.usd.stage_io import (
     PathOrStage,
@@ -58,7 +59,7 @@ def _inbetween_name(w: float) -> str:
 
 
 def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, np.float32))
+    return to_vt(Vt.Vec3fArray, a)
 
 
 def write_rig(rig, path: str | os.PathLike, *, head_prim: str = "Head") -> Path:

@@ -23,6 +23,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 import lw_usd
 from lw_usd.errors import OutputError
+from lw_usd.usd.arrays import to_vt
 from lw_usd.usd.schema import SCHEMA_VERSION
 from lw_usd.usd.stage_io import save_layer
 
@@ -85,12 +86,12 @@ def _author_chunk(layer: Sdf.Layer, head: Sdf.Path, skin: str, data: ChunkData,
         order = _attr(spec, UsdGeom.Tokens.xformOpOrder, Sdf.ValueTypeNames.TokenArray, _UNIFORM)
         layer.GetAttributeAtPath(order).default = Vt.TokenArray(["xformOp:transform"])
         xf_paths[name] = _attr(spec, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d)
-    from_np = Vt.Vec3fArray.FromNumpy
+    v3f = Vt.Vec3fArray
     for f, t in enumerate(data.frames.tolist()):
-        layer.SetTimeSample(p_path, t, from_np(data.points[f]))
+        layer.SetTimeSample(p_path, t, to_vt(v3f, data.points[f]))
         if n_path is not None:
-            layer.SetTimeSample(n_path, t, from_np(data.normals[f]))
-        layer.SetTimeSample(e_path, t, from_np(data.extent[f]))
+            layer.SetTimeSample(n_path, t, to_vt(v3f, data.normals[f]))
+        layer.SetTimeSample(e_path, t, to_vt(v3f, data.extent[f]))
         for name, path in xf_paths.items():
             layer.SetTimeSample(path, t, Gf.Matrix4d(data.transforms[name][f].tolist()))
 
