@@ -9,7 +9,8 @@ then refines: with the weights of the previous pass each shape is linearized on 
 that holds its weight and the bounded problem is solved again (exact once no weight changes
 segment). Each pass reduces to small per-frame normal equations (Gram matrices of the shape
 columns over the points the shapes move), solved with ``scipy.optimize.lsq_linear``; with
-smoothing the frames are stacked into one sparse bounded least-squares system.
+smoothing the frames form one bound-constrained quadratic program with a block-tridiagonal
+Hessian, solved by projected Newton steps from the frames solved alone.
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
+from scipy.sparse.linalg import splu
 
 from lw_usd.blend.shapes import Shape
 
-__all__ = ["solve_weights", "support_points", "REFINE_PASSES"]
+__all__ = ["solve_weights", "support_points", "WeightSolver", "REFINE_PASSES"]
 
 #: linearize-and-resolve passes after the segment-basis solve
 REFINE_PASSES = 2
@@ -61,11 +63,16 @@ def _segments(shapes: Sequence[Shape], points: np.ndarray
     return a, info
 
 
-def _factor(g: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of a (regularized) Gram matrix."""
+def _regularized(g: np.ndarray) -> np.ndarray:
+    """A Gram matrix with the small ridge that makes it positive definite."""
     n = len(g)
     ridge = 1e-10 * max(float(np.trace(g)) / max(n, 1), 1e-12)
-    return np.linalg.cholesky(g + ridge * np.eye(n) + 1e-14 * np.eye(n))
+    return g + ridge * np.eye(n) + 1e-14 * np.eye(n)
+
+
+def _factor(g: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a (regularized) Gram matrix."""
+    return np.linalg.cholesky(_regularized(g))
 
 
 def _bounded(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -77,25 +84,121 @@ def _bounded(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarra
     f, n = bs.shape
     ls = [_factor(g) for g in gs]
     rhs = np.stack([np.linalg.solve(ls[min(i, len(ls) - 1)], bs[i]) for i in range(f)])
+    out = np.empty((f, n))
+    for i in range(f):
+        lt = ls[min(i, len(ls) - 1)].T
+        x = np.linalg.solve(lt, rhs[i])
+        if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
+            out[i] = np.clip(x, lo, hi)
+        else:
+            out[i] = lsq_linear(lt, rhs[i], bounds=(lo, hi), method="bvls").x
     if smoothing <= 0 or f == 1:
-        out = np.empty((f, n))
-        for i in range(f):
-            lt = ls[min(i, len(ls) - 1)].T
-            x = np.linalg.solve(lt, rhs[i])
-            if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
-                out[i] = np.clip(x, lo, hi)
-            else:
-                out[i] = lsq_linear(lt, rhs[i], bounds=(lo, hi), method="bvls").x
         return out
-    blocks = [sp.csr_matrix(ls[min(i, len(ls) - 1)].T) for i in range(f)]
-    data = sp.block_diag(blocks, format="csr")
-    d = sp.diags([np.ones(f - 1), -np.ones(f - 1)], [1, 0], shape=(f - 1, f))
-    smooth = np.sqrt(smoothing) * sp.kron(d, sp.eye(n), format="csr")
-    a = sp.vstack([data, smooth], format="csr")
-    b = np.concatenate([rhs.reshape(-1), np.zeros((f - 1) * n)])
-    res = lsq_linear(a, b, bounds=(np.tile(lo, f), np.tile(hi, f)), method="trf",
-                     lsmr_tol="auto", tol=1e-10, max_iter=200)
-    return res.x.reshape(f, n)
+    return _smoothed(gs, bs, lo, hi, smoothing, out)
+
+
+#: the smoothed solve stops when the projected gradient is this small relative to the data
+SMOOTH_TOL = 1e-10
+SMOOTH_MAX_ITER = 100
+
+
+def _smoothed(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              smoothing: float, start: np.ndarray) -> np.ndarray:
+    """The smoothed problem of :func:`_bounded`, a bound-constrained convex quadratic program
+    with a block-tridiagonal Hessian, by projected Newton steps (Bertsekas 1982) from
+    ``start`` (the frames solved alone): on the variables not held at a bound by the
+    gradient, the exact Newton step (a sparse LU of the Hessian's block), projected onto the
+    bounds with a backtracking (Armijo) line search. Once the held set is the solution's, one
+    step is exact; it takes a few dozen steps at most. (``lsq_linear``'s trust-region solver
+    stopped at its iteration limit far from the optimum, and a change of 1e-12 in the data
+    moved its weights by 0.09.)"""
+    f, n = bs.shape
+    h = sp.block_diag([_regularized(gs[min(i, len(gs) - 1)]) for i in range(f)], format="csr")
+    d = sp.kron(sp.diags([np.ones(f - 1), -np.ones(f - 1)], [1, 0], shape=(f - 1, f)),
+                sp.eye(n), format="csr")
+    h = (h + smoothing * (d.T @ d)).tocsr()
+    c = bs.reshape(-1)
+    lo_all, hi_all = np.tile(lo, f), np.tile(hi, f)
+    x = np.clip(start.reshape(-1), lo_all, hi_all)
+    tol = SMOOTH_TOL * max(1.0, float(np.abs(c).max(initial=0.0)))
+
+    def objective(v):
+        return 0.5 * (v @ (h @ v)) - c @ v
+
+    for _ in range(SMOOTH_MAX_ITER):
+        g = h @ x - c
+        gap = float(np.abs(x - np.clip(x - g, lo_all, hi_all)).max(initial=0.0))
+        if gap <= tol:
+            break
+        eps = min(1e-8, gap)
+        held = ((x <= lo_all + eps) & (g > 0)) | ((x >= hi_all - eps) & (g < 0))
+        free = np.flatnonzero(~held)
+        step = np.zeros_like(x)
+        if len(free):
+            step[free] = splu(h[free][:, free].tocsc()).solve(-g[free])
+        f0, a = objective(x), 1.0
+        while True:
+            xn = np.clip(x + a * step, lo_all, hi_all)
+            if objective(xn) <= f0 + 1e-4 * (g @ (xn - x)) or a < 1e-12:
+                break
+            a *= 0.5
+        x = xn
+    return x.reshape(f, n)
+
+
+class WeightSolver:
+    """:func:`solve_weights` in two steps, so a long take need not be in memory at once:
+    :meth:`project` each block of frames (the data term's right-hand sides, ``(b, T)``), then
+    :meth:`solve` all of them. ``solve(concatenated projections)`` is ``solve_weights``."""
+
+    def __init__(self, neutral: np.ndarray, shapes: Sequence[Shape]) -> None:
+        self.shapes = tuple(shapes)
+        self.points = support_points(self.shapes)
+        self.base = np.asarray(neutral, np.float64)[self.points]
+        self.a, self.info = (_segments(self.shapes, self.points) if len(self.points)
+                             else (np.zeros((0, 0)), []))
+
+    @property
+    def width(self) -> int:
+        """Columns of a projection (segments of every shape)."""
+        return self.a.shape[1]
+
+    def project(self, targets: np.ndarray) -> np.ndarray:
+        """Right-hand sides ``(F, T)`` of frames ``targets`` (as for :func:`solve_weights`)."""
+        y = np.asarray(targets, np.float64)
+        if len(self.points) == 0:
+            return np.zeros((len(y), 0))
+        if y.shape[1] != len(self.points):
+            y = y[:, self.points]
+        return (y - self.base).reshape(len(y), -1) @ self.a
+
+    def solve(self, b: np.ndarray, *, smoothing: float = 0.0,
+              passes: int = REFINE_PASSES) -> np.ndarray:
+        """Weights ``(F, S)`` in [0, 1] from the projections ``b (F, T)`` of every frame."""
+        nf = len(b)
+        out = np.zeros((nf, len(self.shapes)))
+        if len(self.points) == 0 or nf == 0:
+            return out
+        info = self.info
+        g = self.a.T @ self.a
+        live = np.array([not s.null for s in self.shapes])
+        # pass 0: segment basis
+        seg_live = np.concatenate([np.full(len(w), lv) for lv, (_, _, w) in zip(live, info)])
+        widths = np.concatenate([w for _, _, w in info])
+        sel = np.flatnonzero(seg_live)
+        x = np.zeros((nf, len(widths)))
+        x[:, sel] = _bounded([g[np.ix_(sel, sel)]], b[:, sel], np.zeros(len(sel)),
+                             widths[sel], smoothing)
+        for j, (c, _, w) in enumerate(info):
+            out[:, j] = x[:, c:c + len(w)].sum(axis=1)
+        out = np.clip(out, 0.0, 1.0)
+        for _ in range(passes):
+            out_new = _refine(out, info, live, g, b, smoothing)
+            if np.allclose(out_new, out, atol=1e-9):
+                out = out_new
+                break
+            out = out_new
+        return np.clip(out, 0.0, 1.0)
 
 
 def solve_weights(neutral: np.ndarray, shapes: Sequence[Shape], targets: np.ndarray, *,
@@ -117,38 +220,8 @@ def solve_weights(neutral: np.ndarray, shapes: Sequence[Shape], targets: np.ndar
     -------
     (F, S) float64 in [0, 1]
     """
-    shapes = tuple(shapes)
-    pts = support_points(shapes)
-    y = np.asarray(targets, np.float64)
-    nf = len(y)
-    out = np.zeros((nf, len(shapes)))
-    if len(pts) == 0 or nf == 0:
-        return out
-    base = np.asarray(neutral, np.float64)[pts]
-    if y.shape[1] != len(pts):
-        y = y[:, pts]
-    resid = (y - base).reshape(nf, -1)
-    a, info = _segments(shapes, pts)
-    g = a.T @ a
-    b = resid @ a                                          # (F, T)
-    live = np.array([not s.null for s in shapes])
-    # pass 0: segment basis
-    seg_live = np.concatenate([np.full(len(w), lv) for lv, (_, _, w) in zip(live, info)])
-    widths = np.concatenate([w for _, _, w in info])
-    sel = np.flatnonzero(seg_live)
-    x = np.zeros((nf, len(widths)))
-    x[:, sel] = _bounded([g[np.ix_(sel, sel)]], b[:, sel], np.zeros(len(sel)), widths[sel],
-                         smoothing)
-    for j, (c, _, w) in enumerate(info):
-        out[:, j] = x[:, c:c + len(w)].sum(axis=1)
-    out = np.clip(out, 0.0, 1.0)
-    for _ in range(passes):
-        out_new = _refine(out, info, live, g, b, smoothing)
-        if np.allclose(out_new, out, atol=1e-9):
-            out = out_new
-            break
-        out = out_new
-    return np.clip(out, 0.0, 1.0)
+    solver = WeightSolver(neutral, shapes)
+    return solver.solve(solver.project(targets), smoothing=smoothing, passes=passes)
 
 
 def _refine(w: np.ndarray, info, live: np.ndarray, g: np.ndarray, b: np.ndarray,
