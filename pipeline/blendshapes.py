@@ -63,6 +63,10 @@ def _parser():
                    help="ARKit naming: eyeBlinkLeft | eyeBlink_L | EyeBlinkLeft")
     p.add_argument("--samples", type=int, help="tessellation vertices per level-0 patch "
                    "(default: the head's lw:hbs:samplesPerPatch)")
+    p.add_argument("--fit-frames", type=int, default=None, metavar="N",
+                   help="most frames the correctives are fitted to at once (default "
+                   "1200); a longer take is fitted to a sample of N frames, its "
+                   "errors still measured on every frame, so memory stays bounded")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
@@ -86,6 +90,7 @@ def _inbetweens(text: str):
 def run_blendshapes(args) -> dict:
     """Build and write the rig for parsed arguments; returns the summary (with the report)."""
     from lw_usd.blend import RigOptions, build_rig
+    from lw_usd.blend.rig import FIT_FRAMES
     from lw_usd.errors import UsageError
     from lw_usd.usd import read_animation, read_head
     from lw_usd.usd.rig_io import read_point_cache, write_rig
@@ -115,18 +120,23 @@ def run_blendshapes(args) -> dict:
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
     n_frames = len(anim["frames"]) if anim else (len(cache["frames"]) if cache else 0)
-    _warn_if_short_of_memory(head, n_frames, args.samples)
+    fit_frames = FIT_FRAMES if args.fit_frames is None else args.fit_frames
+    if fit_frames < 1:
+        raise UsageError(f"--fit-frames: expected an integer >= 1, got {fit_frames}")
+    _warn_if_short_of_memory(head, n_frames, args.samples, fit_frames, cache is not None)
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
                       correctives=args.correctives, tolerance=args.tolerance,
                       names=args.names, budget=args.budget, smoothing=args.smoothing,
                       corrective_inbetweens=("auto" if args.corrective_inbetweens == "auto"
                                              else 0),
-                      samples_per_patch=args.samples)
+                      samples_per_patch=args.samples, fit_frames=fit_frames)
     progress = Progress(n_frames, quiet=args.quiet or not n_frames, label="exact frames ")
 
     def tick(stage_name: str, n: int) -> None:
         if stage_name == "frames":
             progress.update(n)
+        elif stage_name == "total":          # a long take: evaluated more than once
+            progress.total = n
 
     rig, report = build_rig(head, anim, options=opts, cache=cache, progress=tick)
     rig.info.update({"head": os.path.basename(args.head),
@@ -144,26 +154,32 @@ def run_blendshapes(args) -> dict:
     return report
 
 
-#: what a frame of the take adds to the rig build's peak memory, per skin point (the exact
+#: what a frame fitted at once adds to the rig build's peak memory, per skin point (the exact
 #: frames, their rest-space copies and the residual the correctives are fitted to, with
 #: temporaries): 0.90-0.95 MB a frame for the 18,432-point default head, measured between
-#: 241, 1,201 and 2,401 frames (peak RSS 0.55, 1.46, 2.55 GB)
+#: 241, 1,201 and 2,401 frames fitted whole (peak RSS 0.55, 1.46, 2.55 GB)
 BYTES_PER_POINT_FRAME = 52
+#: what every frame of the take adds whatever the fit (its weights, errors and report); a
+#: point cache (--solve) is also held whole, 12 bytes a point and frame
+BYTES_PER_FRAME = 4096
 BASE_BYTES = 400 * 2**20     # the evaluator, the shapes and the imports
 
 
-def _warn_if_short_of_memory(head, frames: int, samples: int | None) -> None:
-    """One warning when the take looks too long for this machine's memory: the rig is fitted
-    to every frame at once (a take of many minutes needs tens of GB), so the user hears it
-    before the work starts, not from the OOM killer."""
+def _warn_if_short_of_memory(head, frames: int, samples: int | None, fit_frames: int,
+                             cache: bool = False) -> None:
+    """One warning when the take looks too long for this machine's memory (at most
+    ``fit_frames`` frames are fitted at once, but a few thousand of them need gigabytes), so
+    the user hears it before the work starts, not from the OOM killer."""
     s = samples or head.samples_per_patch
     nu, nv = head.surface.patch_dims
-    need = BASE_BYTES + BYTES_PER_POINT_FRAME * nu * nv * s * s * frames
+    points = nu * nv * s * s
+    need = (BASE_BYTES + BYTES_PER_POINT_FRAME * points * min(frames, fit_frames)
+            + (BYTES_PER_FRAME + (12 * points if cache else 0)) * frames)
     have = available_memory()
     if have is not None and need > have:
         sys.stderr.write(f"lw blendshapes: warning: {frames:,} frames may need about "
                          f"{human_size(need)} of memory, and {human_size(have)} is available; "
-                         f"a shorter take (or --samples) needs less\n")
+                         f"a smaller --fit-frames (or --samples) needs less\n")
 
 
 def _warn_over_tolerance(args, report: dict) -> None:

@@ -38,14 +38,22 @@ from lw_usd.blend.skel import (
     skinning_transforms,
     unpose_points,
 )
-from lw_usd.blend.solve import solve_weights, support_points
+from lw_usd.blend.solve import WeightSolver, solve_weights, support_points
 from lw_usd.errors import UsageError
 
-__all__ = ["BlendRig", "RigOptions", "build_rig", "rig_points", "DEFAULT_TOLERANCE"]
+__all__ = ["BlendRig", "RigOptions", "build_rig", "rig_points", "fit_sample", "DEFAULT_TOLERANCE",
+           "FIT_FRAMES"]
 
 #: default reconstruction tolerance, cm
 DEFAULT_TOLERANCE = 0.05
 BLOCK = 24
+#: most frames the correctives are fitted to at once: a longer take is fitted to a sample of
+#: this many (:func:`fit_sample`), so memory stays bounded (~0.9 MB a frame of the sample for
+#: the default head)
+FIT_FRAMES = 1200
+#: most fits of a long take's correctives: a fit whose rig misses the tolerance on frames
+#: outside its sample is done again with those frames in the sample
+FIT_ROUNDS = 3
 #: two shapes may drive a corrective together when they move a common point by more than this
 #: fraction of the tolerance
 OVERLAP_EPS = 0.1
@@ -61,6 +69,8 @@ class RigOptions:
     jaw_triples : also offer correctives driven by ``w_i * w_j * w_jawOpen``;
     corrective_inbetweens : "auto" (the response profile of :mod:`.correct`) or 0 (linear
     correctives, for importers that read no inbetweens)
+    fit_frames : most frames fitted at once (a longer take: a sample of them, the errors
+    still measured on every frame)
     """
 
     set_name: str = "muscles"
@@ -73,6 +83,7 @@ class RigOptions:
     samples_per_patch: int | None = None
     jaw_triples: bool = True
     corrective_inbetweens: str | int = "auto"
+    fit_frames: int = FIT_FRAMES
 
 
 @dataclass(frozen=True)
@@ -179,7 +190,9 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
         topology), optional: weights are solved from these points (``--solve``); the head is
         assumed unrotated (neck at rest) and the jaw joint follows the ``jawOpen`` weight
     evaluator : a prebuilt HeadEvaluator (form "mesh"), optional
-    progress : ``progress(stage, n)`` called as exact frames are evaluated
+    progress : ``progress(stage, n)`` called as exact frames are evaluated (``"frames"``, n
+        frames more); a take longer than ``options.fit_frames`` is evaluated more than once,
+        and first says how many evaluations there will be in all (``"total"``, n)
 
     Returns
     -------
@@ -197,6 +210,9 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
     if o.corrective_inbetweens not in ("auto", 0):
         raise UsageError(f"--corrective-inbetweens: expected auto or 0, got "
                          f"{o.corrective_inbetweens!r}")
+    if isinstance(o.fit_frames, bool) or not isinstance(o.fit_frames, int | np.integer) \
+            or o.fit_frames < 1:
+        raise UsageError(f"--fit-frames: expected an integer >= 1, got {o.fit_frames!r}")
     if o.correctives not in ("auto", "off"):
         raise UsageError(f"--correctives: expected auto or off, got {o.correctives!r}")
     if anim is not None and cache is not None:
@@ -284,65 +300,32 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
     if anim is not None or cache is not None:
         t = time.perf_counter()
         pts = support_points(shapes)
-        other = np.setdiff1d(np.arange(len(neutral)), pts)
-        moving = bool(np.any(neck != 0))
         pose = joint_local_transforms(head.bones, jaw, neck, gaze)
-        xf = skinning_transforms(head.bones, pose)
-        y_posed = np.empty((nf, len(pts), 3), np.float32)
-        other_max = np.zeros(nf)
-        other_sq = np.zeros(nf)
-        for s in range(0, nf, BLOCK):
-            sl = slice(s, min(s + BLOCK, nf))
-            if cache is not None:
-                block = cache_pts[sl].astype(np.float64)
-            else:
-                block = ev.evaluate(acts[sl], jaw[sl], neck[sl], gaze[sl]).points
-                tick("frames", sl.stop - sl.start)
-            y_posed[sl] = block[:, pts]
-            if moving:
-                rig_other = skin_points(np.broadcast_to(neutral[other], (sl.stop - sl.start,
-                                                                         len(other), 3)),
-                                        neck_w[other], xf[sl])
-            else:
-                rig_other = neutral[other].astype(np.float64)[None]
-            d = np.asarray(block[:, other], np.float64) - rig_other
-            sq = np.einsum("fpi,fpi->fp", d, d)
-            other_max[sl] = np.sqrt(sq.max(axis=1, initial=0.0))
-            other_sq[sl] = sq.sum(axis=1)
-        timings["exact_frames"] = time.perf_counter() - t
-        t = time.perf_counter()
-        if moving:
-            y_rest = np.empty_like(y_posed)
-            for s in range(0, nf, BLOCK):
-                sl = slice(s, min(s + BLOCK, nf))
-                y_rest[sl] = unpose_points(y_posed[sl], neck_w[pts], xf[sl])
-        else:
-            y_rest = y_posed
+        exact = _Exact(ev, neutral, pts, neck_w, skinning_transforms(head.bones, pose),
+                       bool(np.any(neck != 0)), acts, jaw, neck, gaze,
+                       cache_pts if cache is not None else None, tick)
         jaw_cols = [k for k, n in enumerate(names) if n.lower() == "jawopen"]
-        if w is None:
-            w = solve_weights(neutral, shapes, y_rest, smoothing=o.smoothing)
-            if cache is not None and jaw_cols:   # the lower teeth follow the solved jaw
-                jaw = w[:, jaw_cols[0]] * jaw_deg
-        timings["weights"] = time.perf_counter() - t
-        t = time.perf_counter()
-        resid = _residual(y_rest, neutral[pts], shapes, w, pts, len(neutral))
-        err0 = _posed_errors(y_posed, y_rest, resid, neck_w[pts], xf, moving)
-        report["without_correctives"] = _summary(err0, other_max, other_sq, len(neutral))
+        fit_kw = None
         if o.correctives == "auto":
-            fit = fit_correctives(resid, pts, w, names, tolerance=o.tolerance,
-                                  budget=o.budget, other_max=other_max,
-                                  active=np.array([not s.null for s in shapes]),
-                                  modulator=jaw_cols[0] if jaw_cols and o.jaw_triples
-                                  else None,
-                                  overlap=shape_overlap(shapes, len(neutral),
-                                                        OVERLAP_EPS * o.tolerance),
-                                  profile=PROFILE if o.corrective_inbetweens == "auto"
-                                  else ())
-            correctives, pairs = fit.shapes, fit.pairs
-            resid = fit.residual.reshape(resid.shape)
-        timings["correctives"] = time.perf_counter() - t
-        err = _posed_errors(y_posed, y_rest, resid, neck_w[pts], xf, moving)
-        report["with_correctives"] = _summary(err, other_max, other_sq, len(neutral))
+            fit_kw = {"names": names, "tolerance": o.tolerance, "budget": o.budget,
+                      "active": np.array([not s.null for s in shapes]),
+                      "modulator": jaw_cols[0] if jaw_cols and o.jaw_triples else None,
+                      "overlap": shape_overlap(shapes, len(neutral),
+                                               OVERLAP_EPS * o.tolerance),
+                      "profile": PROFILE if o.corrective_inbetweens == "auto" else ()}
+        solved = w is None
+        if nf <= o.fit_frames:
+            w, correctives, pairs, err0, err = _fit_whole_take(
+                exact, shapes, w, o, fit_kw, timings, t)
+        else:
+            w, correctives, pairs, err0, err = _fit_long_take(
+                exact, shapes, w, o, fit_kw, timings, t, report)
+        report.setdefault("fit_frames", nf if fit_kw is not None else 0)
+        report.setdefault("fit_rounds", 1 if fit_kw is not None else 0)
+        if solved and cache is not None and jaw_cols:
+            jaw = w[:, jaw_cols[0]] * jaw_deg        # the lower teeth follow the solved jaw
+        report["without_correctives"] = _summary(*err0, len(neutral))
+        report["with_correctives"] = _summary(*err, len(neutral))
         summ = report["with_correctives"]
         report["max_error_cm"] = summ["max_cm"]
         report["rms_error_cm"] = summ["rms_cm"]
@@ -372,10 +355,214 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
     return rig, report
 
 
-def _residual(y_rest: np.ndarray, base: np.ndarray, shapes, w: np.ndarray, pts: np.ndarray,
-              n: int) -> np.ndarray:
-    """``y_rest - deform(...)`` at the support points, ``(F, p, 3)`` float32 (sparse product)."""
+class _Exact:
+    """The exact frames of a take, a block at a time: the skin at the support points, posed
+    and in rest space, and the errors of the points no shape moves (the rig leaves them at
+    the skinned neutral)."""
+
+    def __init__(self, ev, neutral, pts, neck_w, xf, moving: bool, acts, jaw, neck, gaze,
+                 cache_pts, tick) -> None:
+        self.ev, self.neutral, self.pts, self.neck_w, self.xf = ev, neutral, pts, neck_w, xf
+        self.other = np.setdiff1d(np.arange(len(neutral)), pts)
+        self.moving, self.cache_pts, self.tick = moving, cache_pts, tick
+        self.acts, self.jaw, self.neck, self.gaze = acts, jaw, neck, gaze
+        self.frames = len(jaw)
+
+    def posed(self, sel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frames ``sel`` (a slice or indices): the skin at the support points ``(b, p, 3)``
+        float32, and the largest error and sum of squared errors ``(b,)`` of the others."""
+        if self.cache_pts is not None:
+            block = self.cache_pts[sel].astype(np.float64)
+        else:
+            block = self.ev.evaluate(self.acts[sel], self.jaw[sel], self.neck[sel],
+                                     self.gaze[sel]).points
+            self.tick("frames", len(block))
+        y = np.asarray(block[:, self.pts], np.float32)
+        other = self.other
+        if self.moving:
+            rig_other = skin_points(np.broadcast_to(self.neutral[other],
+                                                    (len(block), len(other), 3)),
+                                    self.neck_w[other], self.xf[sel])
+        else:
+            rig_other = self.neutral[other].astype(np.float64)[None]
+        d = np.asarray(block[:, other], np.float64) - rig_other
+        sq = np.einsum("fpi,fpi->fp", d, d)
+        return y, np.sqrt(sq.max(axis=1, initial=0.0)), sq.sum(axis=1)
+
+    def rest(self, y_posed: np.ndarray, sel) -> np.ndarray:
+        """``y_posed`` of frames ``sel`` brought back to rest space (itself if the neck is
+        still)."""
+        if not self.moving:
+            return y_posed
+        return unpose_points(y_posed, self.neck_w[self.pts], self.xf[sel])
+
+    def blocks(self, frames: np.ndarray | None = None):
+        """Slices of the take (``frames`` None) or index arrays of ``frames``, BLOCK long."""
+        if frames is None:
+            for s in range(0, self.frames, BLOCK):
+                yield slice(s, min(s + BLOCK, self.frames))
+        else:
+            for s in range(0, len(frames), BLOCK):
+                yield frames[s:s + BLOCK]
+
+    def errors(self, y_posed, y_rest, resid, sel) -> tuple[np.ndarray, np.ndarray]:
+        return _posed_errors(y_posed, y_rest, resid, self.neck_w[self.pts], self.xf[sel],
+                             self.moving)
+
+
+def _fit_whole_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t):
+    """Weights and correctives fitted to every frame of the take at once (its exact frames
+    held in memory: ~0.9 MB a frame for the default head)."""
+    nf, pts, neutral = exact.frames, exact.pts, exact.neutral
+    y_posed = np.empty((nf, len(pts), 3), np.float32)
+    other_max, other_sq = np.zeros(nf), np.zeros(nf)
+    for sl in exact.blocks():
+        y_posed[sl], other_max[sl], other_sq[sl] = exact.posed(sl)
+    timings["exact_frames"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if exact.moving:
+        y_rest = np.empty_like(y_posed)
+        for sl in exact.blocks():
+            y_rest[sl] = exact.rest(y_posed[sl], sl)
+    else:
+        y_rest = y_posed
+    if w is None:
+        w = solve_weights(neutral, shapes, y_rest, smoothing=o.smoothing)
+    timings["weights"] = time.perf_counter() - t
+    t = time.perf_counter()
+    resid = _residual(y_rest, neutral[pts], shapes, w, pts, len(neutral))
+    err0 = exact.errors(y_posed, y_rest, resid, slice(None))
+    correctives, pairs = (), np.zeros((0, 3), np.int64)
+    if fit_kw is not None:
+        fit = fit_correctives(resid, pts, w, other_max=other_max, **fit_kw)
+        correctives, pairs = fit.shapes, fit.pairs
+        resid = fit.residual.reshape(resid.shape)
+    timings["correctives"] = time.perf_counter() - t
+    err = exact.errors(y_posed, y_rest, resid, slice(None))
+    return w, correctives, pairs, (err0, other_max, other_sq), (err, other_max, other_sq)
+
+
+def fit_sample(weights: np.ndarray, frame_max: np.ndarray, n: int,
+               include: np.ndarray | None = None) -> np.ndarray:
+    """The frames ``(k,)``, ``k <= n``, ascending, that a long take's correctives are fitted
+    to: ``include`` (frames an earlier fit missed, most important first), up to a quarter of
+    ``n``; the frames with the largest ``frame_max`` (the errors the correctives are for), half
+    of ``n``; the frame where each shape's weight peaks (the drivers' extremes), up to an
+    eighth; frames evenly spaced over the rest of the take up to ``n``."""
+    nf = len(frame_max)
+    if nf <= n:
+        return np.arange(nf)
+
+    def first(order, count, chosen):
+        order = np.asarray(order, np.int64)
+        return np.union1d(chosen, order[~np.isin(order, chosen)][:max(count, 0)])
+
+    chosen = np.zeros(0, np.int64)
+    if include is not None:
+        chosen = first(include, n // 4, chosen)
+    chosen = first(np.argsort(-np.asarray(frame_max), kind="stable"), n // 2, chosen)
+    w = np.asarray(weights)
+    if w.size:
+        peaks = np.unique(np.argmax(w, axis=0)[w.max(axis=0, initial=0.0) > 0])
+        chosen = first(peaks, n // 8, chosen)
+    rest = np.setdiff1d(np.arange(nf), chosen)
+    k = n - len(chosen)
+    if k > 0 and len(rest):
+        chosen = np.union1d(chosen, rest[np.unique(np.linspace(0, len(rest) - 1, k)
+                                                   .round().astype(np.int64))])
+    return chosen.astype(np.int64)
+
+
+def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, report):
+    """Weights and correctives of a take longer than ``o.fit_frames``, in bounded memory.
+
+    The take is evaluated a block at a time: the weights solved from every frame's
+    projections (sets other than muscles); the errors before correctives, which choose the
+    sample; the :func:`fit_sample` frames the correctives are fitted to, held in memory; the
+    errors of the finished rig, its correctives played as the rig plays them. Should the rig
+    miss the tolerance on frames outside the sample, the fit is done again with them in it
+    (at most FIT_ROUNDS fits). Memory grows with ``o.fit_frames``, not with the take."""
+    nf, pts, neutral = exact.frames, exact.pts, exact.neutral
+    base, n = neutral[pts], len(neutral)
+    solve = w is None
+    fit = fit_kw is not None
+    exact.tick("total", nf * (1 + solve + fit) + (o.fit_frames if fit else 0))
+    if solve:
+        solver = WeightSolver(neutral, shapes)
+        proj = np.empty((nf, solver.width))
+        for sl in exact.blocks():
+            y_posed, _, _ = exact.posed(sl)
+            proj[sl] = solver.project(exact.rest(y_posed, sl))
+        w = solver.solve(proj, smoothing=o.smoothing)
+        del proj
+    timings["weights"] = time.perf_counter() - t
+    t = time.perf_counter()
     m = offset_matrix(shapes, n, pts).astype(np.float32)
+    other_max, other_sq = np.zeros(nf), np.zeros(nf)
+    e0 = (np.zeros(nf), np.zeros(nf))
+    for sl in exact.blocks():
+        y_posed, other_max[sl], other_sq[sl] = exact.posed(sl)
+        y_rest = exact.rest(y_posed, sl)
+        resid = _residual(y_rest, base, shapes, w[sl], pts, n, m=m)
+        e0[0][sl], e0[1][sl] = exact.errors(y_posed, y_rest, resid, sl)
+    timings["exact_frames"] = time.perf_counter() - t
+    t = time.perf_counter()
+    err0 = (e0, other_max, other_sq)
+    if fit_kw is None:
+        report["fit_frames"] = 0
+        return w, (), np.zeros((0, 3), np.int64), err0, err0
+    tolerance, total = fit_kw["tolerance"], nf * (1 + solve + fit) + o.fit_frames
+    key = np.maximum(e0[0], other_max)
+    include = np.zeros(0, np.int64)
+    best = None
+    for rnd in range(FIT_ROUNDS):
+        sample = fit_sample(w, key, o.fit_frames, include)
+        resid = np.empty((len(sample), len(pts), 3), np.float32)
+        at = 0
+        for idx in exact.blocks(sample):
+            y_posed, _, _ = exact.posed(idx)
+            resid[at:at + len(idx)] = _residual(exact.rest(y_posed, idx), base, shapes,
+                                                w[idx], pts, n, m=m)
+            at += len(idx)
+        found = fit_correctives(resid, pts, w[sample], other_max=other_max[sample], **fit_kw)
+        correctives, pairs = found.shapes, found.pairs
+        del resid, found                    # the fit's residual is as large as the sample's
+        every = tuple(shapes) + tuple(correctives)
+        w_all = np.concatenate([w, corrective_weights(w, pairs)], 1) if len(pairs) else w
+        m_all = offset_matrix(every, n, pts).astype(np.float32)
+        e1 = (np.zeros(nf), np.zeros(nf))
+        for sl in exact.blocks():
+            y_posed, _, _ = exact.posed(sl)
+            y_rest = exact.rest(y_posed, sl)
+            resid = _residual(y_rest, base, every, w_all[sl], pts, n, m=m_all)
+            e1[0][sl], e1[1][sl] = exact.errors(y_posed, y_rest, resid, sl)
+        worst = np.maximum(e1[0], other_max)
+        if best is None or worst.max() < best[0]:
+            best = (worst.max(), correctives, pairs, e1, sample)
+        # frames outside the sample that the rig misses by more than it misses any inside:
+        # fitted again with them in the sample (a miss inside is the fit's own limit, which
+        # another sample does not lift)
+        missed = worst > max(tolerance, float(worst[sample].max(initial=0.0)))
+        missed[sample] = False
+        if not missed.any() or rnd == FIT_ROUNDS - 1:
+            break
+        new = np.flatnonzero(missed)
+        include = np.concatenate([include, new[np.argsort(-worst[new], kind="stable")]])
+        total += nf + o.fit_frames
+        exact.tick("total", total)
+    report["fit_rounds"] = rnd + 1
+    _, correctives, pairs, e1, sample = best    # the fit with the smallest largest error
+    report["fit_frames"] = int(len(sample))
+    timings["correctives"] = time.perf_counter() - t
+    return w, correctives, pairs, err0, (e1, other_max, other_sq)
+
+
+def _residual(y_rest: np.ndarray, base: np.ndarray, shapes, w: np.ndarray, pts: np.ndarray,
+              n: int, m=None) -> np.ndarray:
+    """``y_rest - deform(...)`` at the support points, ``(F, p, 3)`` float32 (sparse product;
+    ``m``: ``offset_matrix(shapes, n, pts)`` as float32, when already made)."""
+    if m is None:
+        m = offset_matrix(shapes, n, pts).astype(np.float32)
     coef = coefficient_matrix(shapes, w).astype(np.float32)
     delta = np.asarray((m.T @ coef.T).T).reshape(len(w), -1, 3)
     out = np.asarray(y_rest, np.float32) - base.astype(np.float32)[None]

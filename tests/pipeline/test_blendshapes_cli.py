@@ -164,6 +164,8 @@ def test_solve_from_a_point_cache(files, tmp_path):
     (["--solve", "nope.usd"], "--anim and --solve"),
     (["--smoothing", "nan"], "--smoothing"),
     (["--smoothing", "-1"], "--smoothing"),
+    (["--fit-frames", "0"], "--fit-frames: expected an integer >= 1, got 0"),
+    (["--fit-frames", "half"], "--fit-frames"),
 ])
 def test_user_errors_exit_2(files, capsys, extra, needle):
     d, _ = files
@@ -172,6 +174,22 @@ def test_user_errors_exit_2(files, capsys, extra, needle):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_fit_frames_fits_a_long_take_to_a_sample(files, capsys):
+    """A take longer than --fit-frames: the correctives from a sample, the errors of every
+    frame, the progress counting every evaluation of the exact frames."""
+    d, _ = files
+    out = d / "fit4.usd"
+    assert lw(["blendshapes", str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o",
+               str(out), "--fit-frames", "4", "--report", str(d / "fit4.json")]) == 0
+    rep = json.loads((d / "fit4.json").read_text())
+    assert rep["fit_frames"] == 4 and rep["frames"] == 8
+    assert len(rep["with_correctives"]["frame_max_cm"]) == 8
+    err = capsys.readouterr().err
+    # the errors before correctives (8), then a fit's sample and errors after (4 + 8)
+    total = 8 + 12 * rep["fit_rounds"]
+    assert f"exact frames {total}/{total} frames" in err
 
 
 def test_a_rig_over_the_tolerance_is_warned_of(files, capsys):
@@ -192,17 +210,18 @@ def test_a_rig_over_the_tolerance_is_warned_of(files, capsys):
 
 
 def test_a_take_too_long_for_the_memory_is_warned_of(files, capsys, monkeypatch):
-    """The rig is fitted to every frame at once: a take whose estimate is over the available
+    """A take whose estimate (up to --fit-frames frames fitted at once) is over the available
     memory is said before the work starts (one line), and the rig is still made."""
     d, head = files
     args = [str(d / "head.usda"), "--anim", str(d / "anim.usda"), "-o", str(d / "m.usd"),
             "--quiet"]
-    need = blendshapes.BASE_BYTES + blendshapes.BYTES_PER_POINT_FRAME * 18 * 4 * 16 * 8
+    need = (blendshapes.BASE_BYTES + blendshapes.BYTES_PER_POINT_FRAME * 18 * 4 * 16 * 8
+            + blendshapes.BYTES_PER_FRAME * 8)
     monkeypatch.setattr(blendshapes, "available_memory", lambda: need - 1)
     assert blendshapes.main(args) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["lw blendshapes: warning: 8 frames may need about 400 MB of memory, and "
-                   "400 MB is available; a shorter take (or --samples) needs less"]
+                   "400 MB is available; a smaller --fit-frames (or --samples) needs less"]
     monkeypatch.setattr(blendshapes, "available_memory", lambda: need)
     assert blendshapes.main(args) == 0
     assert capsys.readouterr().err == ""

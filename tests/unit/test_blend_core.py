@@ -251,6 +251,9 @@ def test_bad_options_raise(head, ev):
         build_rig(head, None, options=RigOptions(correctives="on"), evaluator=ev)
     with pytest.raises(UsageError, match="--corrective-inbetweens: expected auto or 0"):
         build_rig(head, None, options=RigOptions(corrective_inbetweens=2), evaluator=ev)
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(UsageError, match="--fit-frames: expected an integer >= 1"):
+            build_rig(head, None, options=RigOptions(fit_frames=bad), evaluator=ev)
 
 
 def test_corrective_profile_nodes_and_hold():
