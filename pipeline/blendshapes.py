@@ -123,7 +123,7 @@ def run_blendshapes(args) -> dict:
     fit_frames = FIT_FRAMES if args.fit_frames is None else args.fit_frames
     if fit_frames < 1:
         raise UsageError(f"--fit-frames: expected an integer >= 1, got {fit_frames}")
-    _warn_if_short_of_memory(head, n_frames, args.samples, fit_frames, cache is not None)
+    _warn_if_short_of_memory(head, n_frames, args.samples, fit_frames)
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
                       correctives=args.correctives, tolerance=args.tolerance,
                       names=args.names, budget=args.budget, smoothing=args.smoothing,
@@ -159,14 +159,13 @@ def run_blendshapes(args) -> dict:
 #: temporaries): 0.90-0.95 MB a frame for the 18,432-point default head, measured between
 #: 241, 1,201 and 2,401 frames fitted whole (peak RSS 0.55, 1.46, 2.55 GB)
 BYTES_PER_POINT_FRAME = 52
-#: what every frame of the take adds whatever the fit (its weights, errors and report); a
-#: point cache (--solve) is also held whole, 12 bytes a point and frame
+#: what every frame of the take adds whatever the fit (its weights, errors and report; a
+#: --solve point cache is read a block at a time)
 BYTES_PER_FRAME = 4096
 BASE_BYTES = 400 * 2**20     # the evaluator, the shapes and the imports
 
 
-def _warn_if_short_of_memory(head, frames: int, samples: int | None, fit_frames: int,
-                             cache: bool = False) -> None:
+def _warn_if_short_of_memory(head, frames: int, samples: int | None, fit_frames: int) -> None:
     """One warning when the take looks too long for this machine's memory (at most
     ``fit_frames`` frames are fitted at once, but a few thousand of them need gigabytes), so
     the user hears it before the work starts, not from the OOM killer."""
@@ -174,7 +173,7 @@ def _warn_if_short_of_memory(head, frames: int, samples: int | None, fit_frames:
     nu, nv = head.surface.patch_dims
     points = nu * nv * s * s
     need = (BASE_BYTES + BYTES_PER_POINT_FRAME * points * min(frames, fit_frames)
-            + (BYTES_PER_FRAME + (12 * points if cache else 0)) * frames)
+            + BYTES_PER_FRAME * frames)
     have = available_memory()
     if have is not None and need > have:
         sys.stderr.write(f"lw blendshapes: warning: {frames:,} frames may need about "

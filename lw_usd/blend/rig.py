@@ -238,7 +238,9 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
         nf = len(frames)
         acts, jaw = None, np.zeros(nf)
         neck, gaze = np.zeros((nf, 3)), np.zeros((nf, 2))
-        cache_pts = np.asarray(cache["points"], np.float32)
+        cache_pts = cache["points"]         # an array, or read a block at a time
+        if not hasattr(cache_pts, "shape"):
+            cache_pts = np.asarray(cache_pts, np.float32)
         if cache_pts.shape[1:] != neutral.shape:
             raise UsageError(f"--solve: expected points of the skin's topology "
                              f"({neutral.shape[0]} points), got {cache_pts.shape[1:]}")
@@ -372,7 +374,7 @@ class _Exact:
         """Frames ``sel`` (a slice or indices): the skin at the support points ``(b, p, 3)``
         float32, and the largest error and sum of squared errors ``(b,)`` of the others."""
         if self.cache_pts is not None:
-            block = self.cache_pts[sel].astype(np.float64)
+            block = np.asarray(self.cache_pts[sel], np.float32).astype(np.float64)
         else:
             block = self.ev.evaluate(self.acts[sel], self.jaw[sel], self.neck[sel],
                                      self.gaze[sel]).points

@@ -39,7 +39,8 @@ from lw_usd.usd.stage_io import (
 )
 
 __all__ = ["write_rig", "read_rig", "compute_skin_points", "compute_part_transforms",
-           "read_point_cache", "is_rig", "rig_layers", "read_rig_geometry", "SKEL_NAME",
+           "read_point_cache", "PointCache", "is_rig", "rig_layers", "read_rig_geometry",
+           "SKEL_NAME",
            "ANIM_NAME", "SKIN_NAME", "RIG_KEY"]
 
 SKEL_NAME = "Skel"
@@ -385,6 +386,49 @@ def read_rig_geometry(path_or_stage: PathOrStage, frames):
     return ShotGeometry(frames, meshes)
 
 
+class PointCache:
+    """The skin points of a point cache, read from its stage as they are asked for, so a long
+    cache is never held in memory at once (a 10-minute 60 fps take of the default head is
+    8 GB of points).
+
+    ``cache[sel]`` is ``(b, n, 3)`` float32: the points at ``frames[sel]`` (a slice or
+    indices); ``shape`` is ``(F, n, 3)``; ``np.asarray(cache)`` reads every frame.
+    """
+
+    def __init__(self, stage: Usd.Stage, attr: Usd.Attribute, frames: np.ndarray,
+                 label: str) -> None:
+        # the stage is kept: its objects do not keep it alive
+        self._stage, self._attr, self.frames, self._label = stage, attr, frames, label
+        self.dtype = np.dtype(np.float32)
+        first = self._read(frames[0], None)
+        self.shape = (len(frames), *first.shape)
+
+    def _read(self, t: float, n: int | None) -> np.ndarray:
+        with tf_errors(self._label):
+            value = self._attr.Get(float(t))
+        pts = np.asarray(value if value is not None else [], np.float32).reshape(-1, 3)
+        if n is not None and len(pts) != n or n is None and len(pts) == 0:
+            raise WrongLength(f"@{self._label}@ <{self._attr.GetPrimPath()}> "
+                              f"\"{self._attr.GetName()}\": expected "
+                              f"{n if n is not None else 'some'} points at time {float(t):g}, "
+                              f"got {len(pts)}")
+        return pts
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, sel) -> np.ndarray:
+        times = np.atleast_1d(self.frames[sel])
+        out = np.empty((len(times), *self.shape[1:]), np.float32)
+        for k, t in enumerate(times.tolist()):
+            out[k] = self._read(t, self.shape[1])
+        return out
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        a = self[:]
+        return a if dtype is None else a.astype(dtype)
+
+
 def read_point_cache(path: str | os.PathLike, mesh_path: str | None = None) -> dict:
     """Time-sampled skin points of a point cache (e.g. a baked shot) for a weight solve.
 
@@ -396,7 +440,12 @@ def read_point_cache(path: str | os.PathLike, mesh_path: str | None = None) -> d
     Returns
     -------
     dict with ``fps``, ``frames (F,)`` (integer frames start..end, or the sample times) and
-    ``points (F, n, 3)`` float32
+    ``points``, a :class:`PointCache` ``(F, n, 3)`` float32 (read as it is asked for)
+
+    Raises
+    ------
+    MissingPrim (no such mesh), WrongLength (a frame with another number of points; raised
+    when that frame is read)
     """
     stage = open_stage(path)
     label = layer_label(stage.GetRootLayer())
@@ -420,5 +469,5 @@ def read_point_cache(path: str | os.PathLike, mesh_path: str | None = None) -> d
             frames = np.arange(stage.GetStartTimeCode(), stage.GetEndTimeCode() + 0.5)
         else:
             frames = np.asarray(attr.GetTimeSamples() or [0.0], np.float64)
-        pts = np.stack([np.asarray(attr.Get(float(t)), np.float32) for t in frames])
-    return {"fps": float(stage.GetTimeCodesPerSecond()), "frames": frames, "points": pts}
+    return {"fps": float(stage.GetTimeCodesPerSecond()), "frames": frames,
+            "points": PointCache(stage, attr, frames, label)}

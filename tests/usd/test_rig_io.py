@@ -10,6 +10,7 @@ from pxr import Usd, UsdGeom, UsdSkel
 from usd_fixtures import make_small_head
 
 from lw_usd.blend import JOINTS, RigOptions, build_rig, rig_points
+from lw_usd.errors import WrongLength
 from lw_usd.face.evaluate import make_head_evaluator
 from lw_usd.muscles.model import make_muscle
 from lw_usd.usd.rig_io import (
@@ -182,3 +183,27 @@ def test_read_point_cache(built, tmp_path):
     cache = read_point_cache(shot, "/Head/Skin")
     assert cache["fps"] == 30.0 and np.array_equal(cache["frames"], anim["frames"])
     assert np.array_equal(cache["points"], exact.points)
+    pts = cache["points"]                       # read as asked for, not held
+    assert pts.shape == exact.points.shape and len(pts) == len(exact.points)
+    assert np.array_equal(pts[2:5], exact.points[2:5])
+    assert np.array_equal(pts[np.array([4, 0])], exact.points[[4, 0]])
+    assert pts[1:2].dtype == np.float32
+
+
+def test_a_point_cache_frame_of_another_length_is_named(built, tmp_path):
+    from pxr import Usd, UsdGeom, Vt
+
+    head, ev, anim, rig, rep, path, exact = built
+    shot = tmp_path / "bad.usda"
+    stage = Usd.Stage.CreateNew(str(shot))
+    mesh = UsdGeom.Mesh.Define(stage, "/Head/Skin")
+    stage.SetDefaultPrim(stage.GetPrimAtPath("/Head"))
+    attr = mesh.CreatePointsAttr()
+    for t in range(3):
+        attr.Set(Vt.Vec3fArray.FromNumpy(exact.points[t, :(None if t != 2 else 10)]), t)
+    stage.GetRootLayer().Save()
+    cache = read_point_cache(shot)
+    assert np.array_equal(cache["points"][0:2], exact.points[0:2])
+    with pytest.raises(WrongLength, match=r'bad.usda@ </Head/Skin> "points": expected '
+                       rf"{exact.points.shape[1]} points at time 2, got 10"):
+        cache["points"][1:3]
