@@ -28,13 +28,14 @@ def _anim(frames: int, neck: float = 0.0) -> dict:
 
 
 @pytest.fixture(scope="module")
-def head():
-    return make_blend_head()
+def ev():
+    """The evaluator of test_blend_core's three-muscle head (``ev.head``)."""
+    return make_head_evaluator(make_blend_head())
 
 
 @pytest.fixture(scope="module")
-def ev(head):
-    return make_head_evaluator(head)
+def head(ev):
+    return ev.head
 
 
 def _exact_errors(ev, rig, anim):
