@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -43,6 +46,18 @@ def best_of(fn, repeats: int = 5, number: int = 20) -> float:
             fn()
         best = min(best, (time.perf_counter() - t) / number)
     return best
+
+
+def peak_rss_mb(cmd: list[str]) -> float:
+    """Peak resident memory of a child process running ``cmd``, MB (Linux ``ru_maxrss`` is
+    KB). The child builds its own evaluator (``LW_CACHE_DIR=off``: with a cache folder one
+    run would build it and the next load it)."""
+    code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    env = dict(os.environ, LW_CACHE_DIR="off")
+    out = subprocess.run([sys.executable, "-c", code, *cmd], check=True, capture_output=True,
+                         text=True, env=env).stdout.split()[-1]
+    return int(out) / 1024.0
 
 
 def emit(result: dict, json_out: str | None) -> None:

@@ -25,7 +25,6 @@ import argparse
 import functools
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -34,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import emit  # noqa: E402
+from _common import emit, peak_rss_mb  # noqa: E402
 
 from pipeline.bake import chunk_folder  # noqa: E402
 
@@ -124,17 +123,6 @@ def _remove(out: Path) -> None:
     out.unlink(missing_ok=True)
 
 
-def _peak_rss_mb(cmd: list[str]) -> float:
-    """Peak resident memory of a child process, MB (Linux ru_maxrss is KB)."""
-    code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
-            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
-    # both sizes build their evaluator (no cache folder: one would build, the other load)
-    env = dict(os.environ, LW_CACHE_DIR="off")
-    out = subprocess.run([sys.executable, "-c", code, *cmd], check=True, capture_output=True,
-                         text=True, env=env).stdout.split()[-1]
-    return int(out) / 1024.0
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json-out", default=None)
@@ -217,7 +205,7 @@ def main(argv=None) -> int:
                 out = folder / f"m{frames}.usd"
                 cmd = [sys.executable, "-m", "pipeline", "bake", str(small_head), str(an), "-o",
                        str(out), "--frames", f"0:{frames - 1}", "--quiet"]
-                mem[frames] = _peak_rss_mb(cmd)
+                mem[frames] = peak_rss_mb(cmd)
                 _remove(out)
             result["peak_rss_mb_1k_frames"] = round(mem[1000], 1)
             result["peak_rss_mb_10k_frames"] = round(mem[10000], 1)

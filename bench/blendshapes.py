@@ -3,17 +3,21 @@
 Measures the rig bake time (shapes, exact frames, weights, correctives, USD write), the rig's
 size on disk against a point cache of the same animation (points + normals per frame, crate),
 and the reconstruction error (max / RMS, cm) with and without correctives, the latter also
-re-measured independently through pxr's UsdSkel on a subset of frames. Prints one JSON object
-last; with ``--json-out PATH`` also writes it there.
+re-measured independently through pxr's UsdSkel on a subset of frames. With ``--memory``,
+also the peak RSS of ``lw blendshapes`` (a subprocess, the default ``--fit-frames``) for the
+demo's performance stretched to ``--memory-seconds`` (default 100 and 200 s: 2,401 and 4,801
+frames), with its largest error: past ``--fit-frames`` frames memory should not grow with the
+take. Prints one JSON object last; with ``--json-out PATH`` also writes it there.
 
 Run: ``/work/venv/bin/python bench/blendshapes.py [--duration 10] [--set muscles]
-[--samples N] [--json-out PATH]``
+[--samples N] [--memory [--memory-seconds 100 200]] [--json-out PATH]``
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,7 +28,7 @@ import numpy as np
 sys.path.insert(0, os.fspath(Path(__file__).resolve().parent))
 sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 
-from _common import emit  # noqa: E402
+from _common import emit, peak_rss_mb  # noqa: E402
 
 
 def _performance(duration: float) -> dict:
@@ -45,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=None)
     p.add_argument("--check-frames", type=int, default=12,
                    help="frames re-measured through pxr's UsdSkel")
+    p.add_argument("--memory", action="store_true",
+                   help="also the peak RSS of lw blendshapes for long takes")
+    p.add_argument("--memory-seconds", type=float, nargs="+", default=[100.0, 200.0])
     p.add_argument("--json-out")
     args = p.parse_args(argv)
 
@@ -118,8 +125,44 @@ def main(argv: list[str] | None = None) -> int:
         "pxr_vs_ours_max_cm": round(float(np.abs(err - ours).max()), 7),
         "within_tolerance": rep["within_tolerance"],
     })
+    if args.memory:
+        out["long_takes"] = _long_takes(head, args.memory_seconds, args.set_name)
     emit(out, args.json_out)
     return 0
+
+
+def _long_takes(head, seconds, set_name: str) -> list[dict]:
+    """Peak RSS, time and largest error of ``lw blendshapes`` for the demo's performance
+    stretched to each of ``seconds``."""
+    import json
+
+    from lw_usd.usd import write_head
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        write_head(head, tmp / "head.usda")
+        for sec in seconds:
+            from pipeline.demo import demo_script
+
+            script = demo_script(sec)
+            script["speech"]["audio"] = "none"
+            (tmp / "take.json").write_text(json.dumps(script))
+            anim = tmp / f"anim_{sec:g}.usda"
+            subprocess.run([sys.executable, "-m", "pipeline", "anim", str(tmp / "take.json"),
+                            "-o", str(anim)], check=True, stdout=subprocess.DEVNULL)
+            t = time.perf_counter()
+            rss = peak_rss_mb([sys.executable, "-m", "pipeline", "blendshapes",
+                               str(tmp / "head.usda"), "--anim", str(anim), "--set", set_name,
+                               "-o", str(tmp / "rig.usd"), "--report", str(tmp / "rep.json"),
+                               "--quiet"])
+            dt = time.perf_counter() - t
+            rep = json.loads((tmp / "rep.json").read_text())
+            rows.append({"seconds": sec, "frames": rep["frames"], "peak_rss_mb": round(rss, 1),
+                         "wall_s": round(dt, 2), "fit_frames": rep["fit_frames"],
+                         "fit_rounds": rep["fit_rounds"], "correctives": rep["correctives"],
+                         "max_error_cm": round(rep["max_error_cm"], 5)})
+    return rows
 
 
 if __name__ == "__main__":
