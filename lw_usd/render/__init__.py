@@ -23,7 +23,7 @@ from lw_usd.render.raster import (
     render,
     render_layers,
 )
-from lw_usd.render.sheet import contact_sheet, render_views
+from lw_usd.render.sheet import contact_sheet, render_views, sheet_columns
 
 __all__ = [
     "PROJECTIONS",
@@ -44,6 +44,7 @@ __all__ = [
     "render",
     "render_layers",
     "contact_sheet",
+    "sheet_columns",
     "render_views",
     "draw_text",
     "text_size",

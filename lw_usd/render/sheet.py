@@ -13,7 +13,16 @@ from lw_usd.render.font import draw_text
 from lw_usd.render.mesh import MeshDraw
 from lw_usd.render.raster import DEFAULT_BACKGROUND, Lighting, render
 
-__all__ = ["contact_sheet", "render_views"]
+__all__ = ["contact_sheet", "render_views", "sheet_columns"]
+
+
+def sheet_columns(n: int) -> int:
+    """Default columns of a sheet of ``n`` tiles: of ``ceil(sqrt(n))`` to two more, the one
+    that leaves the fewest cells empty, the fewest columns among equals (3 tiles: 3 x 1, not
+    2 x 2 with one empty; 8: 4 x 2; 12: 4 x 3)."""
+    first = math.ceil(math.sqrt(max(n, 1)))
+    return min(range(first, min(first + 2, max(n, 1)) + 1),
+               key=lambda c: (math.ceil(n / c) * c - n, c))
 
 
 def contact_sheet(
@@ -35,7 +44,8 @@ def contact_sheet(
         Tiles, left to right then top to bottom. Every cell is as large as the largest
         image; smaller images are centred on ``gap_color``.
     columns : int, optional
-        Tiles per row; default ``ceil(sqrt(len(images)))``.
+        Tiles per row; default :func:`sheet_columns` (as square as it can be with the
+        fewest empty cells).
     gap : int
         Width in pixels of the separators between cells (none around the outside).
     gap_color : (3,) float
@@ -56,7 +66,7 @@ def contact_sheet(
     if not tiles:
         raise UsageError("contact_sheet needs at least one image")
     if columns is None:
-        columns = math.ceil(math.sqrt(len(tiles)))
+        columns = sheet_columns(len(tiles))
     if int(columns) != columns or columns < 1:
         raise UsageError(f"columns must be a positive integer; got {columns!r}")
     if int(gap) != gap or gap < 0:

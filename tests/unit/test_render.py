@@ -27,6 +27,7 @@ from lw_usd.render import (
     render,
     render_layers,
     render_views,
+    sheet_columns,
     text_size,
     triangulate,
     write_image,
@@ -441,6 +442,15 @@ def test_contact_sheet_tiles_in_a_grid_with_separators():
     assert np.allclose(sheet[10:12], 0.0) and np.allclose(sheet[:, 20:22], 0.0)
     assert np.allclose(sheet[12:22, 44:64], 0.0)  # unused cell
     assert contact_sheet(tiles[:4], gap=2).shape == (22, 42, 3)  # 2 x 2 by default
+
+
+def test_sheet_columns_leave_the_fewest_cells_empty():
+    got = {n: sheet_columns(n) for n in range(1, 17)}
+    assert got == {1: 1, 2: 2, 3: 3, 4: 2, 5: 5, 6: 3, 7: 4, 8: 4, 9: 3, 10: 5, 11: 4, 12: 4,
+                   13: 5, 14: 5, 15: 5, 16: 4}
+    for n, c in got.items():                  # never more empty cells than the square's
+        square = -(-n // int(np.ceil(np.sqrt(n)))) * int(np.ceil(np.sqrt(n))) - n
+        assert -(-n // c) * c - n <= square
 
 
 def test_contact_sheet_labels_and_uint8_tiles():
