@@ -15,6 +15,7 @@ Hessian, solved by projected Newton steps from the frames solved alone.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,6 +24,7 @@ from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import splu
 
 from lw_usd.blend.shapes import Shape
+from lw_usd.errors import LangwidereWarning
 
 __all__ = ["solve_weights", "support_points", "WeightSolver", "REFINE_PASSES"]
 
@@ -106,12 +108,13 @@ def _smoothed(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarr
               smoothing: float, start: np.ndarray) -> np.ndarray:
     """The smoothed problem of :func:`_bounded`, a bound-constrained convex quadratic program
     with a block-tridiagonal Hessian, by projected Newton steps (Bertsekas 1982) from
-    ``start`` (the frames solved alone): on the variables not held at a bound by the
-    gradient, the exact Newton step (a sparse LU of the Hessian's block), projected onto the
-    bounds with a backtracking (Armijo) line search. Once the held set is the solution's, one
-    step is exact; it takes a few dozen steps at most. (``lsq_linear``'s trust-region solver
-    stopped at its iteration limit far from the optimum, and a change of 1e-12 in the data
-    moved its weights by 0.09.)"""
+    ``start`` (the frames solved alone, each a good guess of which weights the bounds hold;
+    from the clipped unconstrained solutions it took 151 steps, not 12): on the variables not
+    held at a bound by the gradient, the exact Newton step (a sparse LU of the Hessian's block),
+    projected onto the bounds with a backtracking (Armijo) line search. Once the held set is
+    the solution's, one step is exact; it takes a few dozen steps at most. (``lsq_linear``'s
+    trust-region solver stopped at its iteration limit far from the optimum, and a change of
+    1e-12 in the data moved its weights by 0.09.)"""
     f, n = bs.shape
     h = sp.block_diag([_regularized(gs[min(i, len(gs) - 1)]) for i in range(f)], format="csr")
     d = sp.kron(sp.diags([np.ones(f - 1), -np.ones(f - 1)], [1, 0], shape=(f - 1, f)),
@@ -125,17 +128,25 @@ def _smoothed(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarr
     def objective(v):
         return 0.5 * (v @ (h @ v)) - c @ v
 
-    for _ in range(SMOOTH_MAX_ITER):
+    for _ in range(SMOOTH_MAX_ITER + 1):
         g = h @ x - c
         gap = float(np.abs(x - np.clip(x - g, lo_all, hi_all)).max(initial=0.0))
         if gap <= tol:
+            break
+        if _ == SMOOTH_MAX_ITER:
+            warnings.warn(LangwidereWarning(
+                f"--smoothing: the smoothed weight solve stopped after {SMOOTH_MAX_ITER} "
+                f"steps, its projected gradient {gap / (tol / SMOOTH_TOL):.1e} of the data "
+                f"from the optimum (weights valid, not optimal)"), stacklevel=2)
             break
         eps = min(1e-8, gap)
         held = ((x <= lo_all + eps) & (g > 0)) | ((x >= hi_all - eps) & (g < 0))
         free = np.flatnonzero(~held)
         step = np.zeros_like(x)
         if len(free):
-            step[free] = splu(h[free][:, free].tocsc()).solve(-g[free])
+            # natural order: the block-tridiagonal band is already the least fill
+            step[free] = splu(h[free][:, free].tocsc(),
+                              permc_spec="NATURAL").solve(-g[free])
         f0, a = objective(x), 1.0
         while True:
             xn = np.clip(x + a * step, lo_all, hi_all)

@@ -47,3 +47,18 @@ def test_weight_solver_in_blocks_is_solve_weights():
     for smoothing in (0.0, 1e-3):
         assert np.abs(s.solve(b, smoothing=smoothing)
                       - solve_weights(neutral, shapes, y, smoothing=smoothing)).max() < 1e-9
+
+
+def test_an_unfinished_smoothed_solve_says_so(monkeypatch):
+    import pytest
+
+    import lw_usd.blend.solve as solve
+    from lw_usd.errors import LangwidereWarning
+
+    rng = np.random.default_rng(11)
+    a = rng.normal(size=(30, 6))
+    gs, bs = [a.T @ a], (a.T @ (a @ rng.uniform(-0.3, 1.3, (6, 40)))).T
+    monkeypatch.setattr(solve, "SMOOTH_MAX_ITER", 0)
+    with pytest.warns(LangwidereWarning, match="stopped after 0 steps"):
+        x = _bounded(gs, bs, np.zeros(6), np.ones(6), 5.0)
+    assert x.min() >= 0 and x.max() <= 1
