@@ -408,6 +408,8 @@ class _Exact:
                 yield frames[s:s + BLOCK]
 
     def errors(self, y_posed, y_rest, resid, sel) -> tuple[np.ndarray, np.ndarray]:
+        """Per-frame (largest, sum of squared) posed errors of frames ``sel`` at the support
+        points, for the rest-space residual ``resid``."""
         return _posed_errors(y_posed, y_rest, resid, self.neck_w[self.pts], self.xf[sel],
                              self.moving)
 
@@ -481,9 +483,10 @@ def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, 
     The take is evaluated a block at a time: the weights solved from every frame's
     projections (sets other than muscles); the errors before correctives, which choose the
     sample; the :func:`fit_sample` frames the correctives are fitted to, held in memory; the
-    errors of the finished rig, its correctives played as the rig plays them. Should the rig
-    miss the tolerance on frames outside the sample, the fit is done again with them in it
-    (at most FIT_ROUNDS fits). Memory grows with ``o.fit_frames``, not with the take."""
+    errors of the finished rig, its correctives played as the rig plays them. Should frames
+    outside the sample miss the tolerance by more than any frame inside it, the fit is done
+    again with them in the sample (at most FIT_ROUNDS fits; the one with the smallest
+    largest error is kept). Memory grows with ``o.fit_frames``, not with the take."""
     nf, pts, neutral = exact.frames, exact.pts, exact.neutral
     base, n = neutral[pts], len(neutral)
     solve = w is None
