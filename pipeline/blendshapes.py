@@ -137,6 +137,13 @@ def run_blendshapes(args) -> dict:
             progress.update(n)
         elif stage_name == "total":          # a long take: evaluated more than once
             progress.total = n
+        elif stage_name == "fit" and n_frames > opts.fit_frames:   # a long take's fit
+            progress.note(f"lw blendshapes: fitting correctives to {n:,} of the "
+                          f"{n_frames:,} frames ...")
+        elif stage_name == "refit":
+            progress.note(f"lw blendshapes: {n:,} frame{'' if n == 1 else 's'} outside the "
+                          f"sample miss{'es' if n == 1 else ''} the tolerance by more than "
+                          f"any inside; fitting again with them ...")
 
     rig, report = build_rig(head, anim, options=opts, cache=cache, progress=tick)
     rig.info.update({"head": os.path.basename(args.head),

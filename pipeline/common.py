@@ -251,6 +251,7 @@ class Progress:
         self.start = time.perf_counter()
         self.done = 0
         self._last = self.start
+        self._open = False             # a terminal line drawn and not yet ended
         try:
             self._tty = sys.stderr.isatty()
         except (AttributeError, ValueError):      # replaced or closed stderr
@@ -269,10 +270,20 @@ class Progress:
         line = (f"{self.label}{self.done}/{self.total} {self.unit}  "
                 f"{rate:,.1f} {self.unit}/s  ETA {eta:,.0f} s")
         if self._tty:
-            sys.stderr.write(f"\r{line}   " + ("\n" if self.done >= self.total else ""))
+            self._open = self.done < self.total
+            sys.stderr.write(f"\r{line}   " + ("" if self._open else "\n"))
         else:
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
+
+    def note(self, text: str) -> None:
+        """A line of its own about the work (a stage starting), between progress lines: on
+        a terminal the redrawn line is ended first and drawn again at the next update."""
+        if self.quiet:
+            return
+        sys.stderr.write(("\n" if self._open else "") + text + "\n")
+        sys.stderr.flush()
+        self._open = False
 
 
 def human_size(n: float) -> str:

@@ -192,7 +192,9 @@ def build_rig(head, anim: Mapping | None = None, *, options: RigOptions = RigOpt
     evaluator : a prebuilt HeadEvaluator (form "mesh"), optional
     progress : ``progress(stage, n)`` called as exact frames are evaluated (``"frames"``, n
         frames more); a take longer than ``options.fit_frames`` is evaluated more than once,
-        and first says how many evaluations there will be in all (``"total"``, n)
+        and first says how many evaluations there will be in all (``"total"``, n); it says
+        how many frames the correctives are fitted to (``"fit"``, n), and before a refit how
+        many frames outside the sample it does for (``"refit"``, n)
 
     Returns
     -------
@@ -438,6 +440,7 @@ def _fit_whole_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t)
     err0 = exact.errors(y_posed, y_rest, resid, slice(None))
     correctives, pairs = (), np.zeros((0, 3), np.int64)
     if fit_kw is not None:
+        exact.tick("fit", nf)
         fit = fit_correctives(resid, pts, w, other_max=other_max, **fit_kw)
         correctives, pairs = fit.shapes, fit.pairs
         resid = fit.residual.reshape(resid.shape)
@@ -529,6 +532,8 @@ def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, 
             resid[at:at + len(idx)] = _residual(exact.rest(y_posed, idx), base, shapes,
                                                 w[idx], pts, n, m=m)
             at += len(idx)
+        if rnd == 0:
+            exact.tick("fit", len(sample))
         found = fit_correctives(resid, pts, w[sample], other_max=other_max[sample], **fit_kw)
         correctives, pairs = found.shapes, found.pairs
         del resid, found                    # the fit's residual is as large as the sample's
@@ -554,6 +559,7 @@ def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, 
         new = np.flatnonzero(missed)
         include = np.concatenate([include, new[np.argsort(-worst[new], kind="stable")]])
         total += nf + o.fit_frames
+        exact.tick("refit", len(new))
         exact.tick("total", total)
     report["fit_rounds"] = rnd + 1
     _, correctives, pairs, e1, sample = best    # the fit with the smallest largest error

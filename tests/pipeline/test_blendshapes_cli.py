@@ -190,6 +190,11 @@ def test_fit_frames_fits_a_long_take_to_a_sample(files, capsys):
     # the errors before correctives (8), then a fit's sample and errors after (4 + 8)
     total = 8 + 12 * rep["fit_rounds"]
     assert f"exact frames {total}/{total} frames" in err
+    notes = [ln for ln in err.splitlines() if ln.startswith("lw blendshapes: ")]
+    assert notes[0] == "lw blendshapes: fitting correctives to 4 of the 8 frames ..."
+    assert len(notes) == rep["fit_rounds"]
+    assert all(ln.endswith("the tolerance by more than any inside; fitting again with them ...")
+               for ln in notes[1:])
 
 
 def test_a_rig_over_the_tolerance_is_warned_of(files, capsys):

@@ -55,3 +55,23 @@ def test_bake_reports_progress_unless_quiet(small_shot_inputs, tmp_path, capfd):
     assert "frames/s" in err and "ETA" in err and err.count("\n") >= 1
     assert main(["bake", str(head), str(anim), "-o", str(tmp_path / "b.usd"), "--quiet"]) == 0
     assert capfd.readouterr().err == ""
+
+
+def test_a_note_ends_the_terminal_line_and_stands_alone(monkeypatch):
+    for tty in (True, False):
+        err = _Err(tty)
+        monkeypatch.setattr(common.sys, "stderr", err)
+        clock = iter([i * 1.0 for i in range(10)])
+        monkeypatch.setattr(common.time, "perf_counter", lambda c=clock: next(c))
+        p = common.Progress(4, label="exact frames ", )
+        p.update()
+        p.note("fitting correctives ...")
+        p.update(3)
+        lines = err.getvalue().replace("\r", "\n").split("\n")
+        assert "fitting correctives ..." in lines
+        assert err.getvalue().endswith("\n") and "...exact" not in err.getvalue()
+    quiet = common.Progress(4, quiet=True)
+    err = _Err(False)
+    monkeypatch.setattr(common.sys, "stderr", err)
+    quiet.note("nothing")
+    assert err.getvalue() == ""
