@@ -87,16 +87,88 @@ def _bounded(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarra
     ls = [_factor(g) for g in gs]
     rhs = np.stack([np.linalg.solve(ls[min(i, len(ls) - 1)], bs[i]) for i in range(f)])
     out = np.empty((f, n))
+    greg = None
     for i in range(f):
         lt = ls[min(i, len(ls) - 1)].T
         x = np.linalg.solve(lt, rhs[i])
         if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
             out[i] = np.clip(x, lo, hi)
-        else:
-            out[i] = lsq_linear(lt, rhs[i], bounds=(lo, hi), method="bvls").x
+            continue
+        if greg is None or len(gs) > 1:
+            greg = _regularized(gs[min(i, len(gs) - 1)])
+        got = _active_set(greg, bs[i], lo, hi, x)
+        out[i] = got if got is not None else lsq_linear(lt, rhs[i], bounds=(lo, hi),
+                                                        method="bvls").x
     if smoothing <= 0 or f == 1:
         return out
     return _smoothed(gs, bs, lo, hi, smoothing, out)
+
+
+#: block steps of :func:`_active_set` before its one-at-a-time steps
+BLOCK_STEPS = 8
+#: one-at-a-time steps of :func:`_active_set`, per weight, before a frame is left to ``bvls``
+ACTIVE_SET_STEPS = 4
+
+
+def _subspace(g, b, lo, hi, held_lo, held_hi, x):
+    """The minimum over the free weights with the held ones at their bounds (the free ones
+    of ``x`` are not used)."""
+    y = np.where(held_lo, lo, np.where(held_hi, hi, x))
+    free = ~(held_lo | held_hi)
+    if free.any():
+        f, h = np.flatnonzero(free), np.flatnonzero(~free)
+        y[f] = np.linalg.solve(g[np.ix_(f, f)], b[f] - g[np.ix_(f, h)] @ y[h])
+    return y, free
+
+
+def _active_set(g: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                x: np.ndarray) -> np.ndarray | None:
+    """argmin 1/2 x^T g x - b^T x, lo <= x <= hi, from the unconstrained solution ``x``;
+    None when it takes too many steps (the caller then uses ``bvls``: scipy's, in Python,
+    3.4-14 ms a frame, most of a solved set's time; a step here is one small solve).
+
+    First, block steps: every weight past a bound is held at it and the others solved for,
+    every held weight whose gradient pulls it inside is released, until the optimality
+    conditions hold (to 1e-9 of the data); most frames take one to three. A frame where
+    that cycles gets a primal active-set method (as Lawson-Hanson's, on the Gram matrix):
+    from the feasible clipped point, a step to the free weights' minimum if that is
+    feasible, then the weight pulled inside the most is released; else as far towards it as
+    the bounds allow, holding the weight that stops it."""
+    tol = 1e-9 * max(1.0, float(np.abs(b).max(initial=0.0)))
+    at_lo, at_hi = x < lo, x > hi
+    for _ in range(BLOCK_STEPS):
+        y, free = _subspace(g, b, lo, hi, at_lo, at_hi, x)
+        grad = g @ y - b
+        out_lo, out_hi = free & (y < lo), free & (y > hi)
+        wrong = (at_lo & (grad < -tol)) | (at_hi & (grad > tol))
+        if not (out_lo.any() or out_hi.any() or wrong.any()):
+            return np.clip(y, lo, hi)
+        at_lo = (at_lo & ~wrong) | out_lo
+        at_hi = (at_hi & ~wrong) | out_hi
+    x = np.clip(x, lo, hi)
+    held_lo, held_hi = x <= lo, x >= hi
+    for _ in range(ACTIVE_SET_STEPS * len(b) + 1):
+        y, free = _subspace(g, b, lo, hi, held_lo, held_hi, x)
+        over = free & ((y < lo) | (y > hi))
+        if over.any():                  # as far towards y as the bounds allow
+            d = y - x
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(over, np.where(y < lo, (lo - x) / d, (hi - x) / d), np.inf)
+            k = int(np.argmin(t))
+            x = np.clip(x + max(float(t[k]), 0.0) * d, lo, hi)
+            if y[k] < lo[k]:
+                held_lo[k], x[k] = True, lo[k]
+            else:
+                held_hi[k], x[k] = True, hi[k]
+            continue
+        x = y
+        grad = g @ x - b
+        pull = np.where(held_lo, -grad, 0.0) + np.where(held_hi, grad, 0.0)
+        k = int(np.argmax(pull))
+        if not pull[k] > tol:
+            return np.clip(x, lo, hi)
+        held_lo[k] = held_hi[k] = False
+    return None
 
 
 #: the smoothed solve stops when the projected gradient is this small relative to the data

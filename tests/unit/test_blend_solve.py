@@ -62,3 +62,31 @@ def test_an_unfinished_smoothed_solve_says_so(monkeypatch):
     with pytest.warns(LangwidereWarning, match="stopped after 0 steps"):
         x = _bounded(gs, bs, np.zeros(6), np.ones(6), 5.0)
     assert x.min() >= 0 and x.max() <= 1
+
+
+def test_the_per_frame_active_set_is_bvls_optimum(monkeypatch):
+    """Frames solved alone: the active-set steps reach bvls's optimum (which stays the
+    fallback), on problems with bounds held at both ends and near-collinear shapes."""
+    import lw_usd.blend.solve as solve
+
+    rng = np.random.default_rng(4)
+    for trial in range(60):
+        n = int(rng.integers(3, 30))
+        a = rng.normal(size=(int(rng.integers(n, 3 * n)), n))
+        if trial % 3 == 0:
+            a[:, -1] = a[:, 0] + 1e-3 * rng.normal(size=len(a))
+        gs = [a.T @ a]
+        bs = (a.T @ (a @ rng.uniform(-0.5, 1.5, (n, 5)))).T
+        lo, hi = np.zeros(n), rng.uniform(0.2, 1.0, n)
+        got = _bounded(gs, bs, lo, hi, 0.0)
+        monkeypatch.setattr(solve, "BLOCK_STEPS", 0)              # one at a time only
+        one = _bounded(gs, bs, lo, hi, 0.0)
+        monkeypatch.setattr(solve, "ACTIVE_SET_STEPS", -1)        # every frame by bvls
+        ref = _bounded(gs, bs, lo, hi, 0.0)
+        monkeypatch.undo()
+        assert np.abs(one - got).max() < 1e-6
+        g = _regularized(gs[0])
+        for x, y, b in zip(got, ref, bs):
+            assert np.all(x >= lo) and np.all(x <= hi)
+            fx, fy = 0.5 * x @ g @ x - b @ x, 0.5 * y @ g @ y - b @ y
+            assert fx <= fy + 1e-9 * max(1.0, abs(fy))
