@@ -8,9 +8,10 @@ Shapes with inbetweens are piecewise linear in their weight. The solve first wor
 then refines: with the weights of the previous pass each shape is linearized on the segment
 that holds its weight and the bounded problem is solved again (exact once no weight changes
 segment). Each pass reduces to small per-frame normal equations (Gram matrices of the shape
-columns over the points the shapes move), solved with ``scipy.optimize.lsq_linear``; with
-smoothing the frames form one bound-constrained quadratic program with a block-tridiagonal
-Hessian, solved by projected Newton steps from the frames solved alone.
+columns over the points the shapes move), each frame's a small bound-constrained quadratic
+program solved by an active-set method (``scipy.optimize.lsq_linear``'s ``bvls`` the
+fallback); with smoothing the frames form one such program with a block-tridiagonal Hessian,
+solved by projected Newton steps from the frames solved alone.
 """
 
 from __future__ import annotations
@@ -72,11 +73,6 @@ def _regularized(g: np.ndarray) -> np.ndarray:
     return g + ridge * np.eye(n) + 1e-14 * np.eye(n)
 
 
-def _factor(g: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of a (regularized) Gram matrix."""
-    return np.linalg.cholesky(_regularized(g))
-
-
 def _bounded(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
              smoothing: float) -> np.ndarray:
     """argmin sum_f 1/2 x^T G_f x - b_f^T x + smoothing/2 |x_f - x_{f-1}|^2, lo <= x <= hi.
@@ -84,24 +80,22 @@ def _bounded(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarra
     gs : per-frame Gram (n, n) (one shared matrix when len 1); bs : (F, n)
     """
     f, n = bs.shape
-    ls = [_factor(g) for g in gs]
+    regs = [_regularized(g) for g in gs]
+    ls = [np.linalg.cholesky(r) for r in regs]            # lower factors
     rhs = np.stack([np.linalg.solve(ls[min(i, len(ls) - 1)], bs[i]) for i in range(f)])
     out = np.empty((f, n))
-    greg = None
     for i in range(f):
         lt = ls[min(i, len(ls) - 1)].T
         x = np.linalg.solve(lt, rhs[i])
         if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
             out[i] = np.clip(x, lo, hi)
             continue
-        if greg is None or len(gs) > 1:
-            greg = _regularized(gs[min(i, len(gs) - 1)])
-        got = _active_set(greg, bs[i], lo, hi, x)
+        got = _active_set(regs[min(i, len(regs) - 1)], bs[i], lo, hi, x)
         out[i] = got if got is not None else lsq_linear(lt, rhs[i], bounds=(lo, hi),
                                                         method="bvls").x
     if smoothing <= 0 or f == 1:
         return out
-    return _smoothed(gs, bs, lo, hi, smoothing, out)
+    return _smoothed(regs, bs, lo, hi, smoothing, out)
 
 
 #: block steps of :func:`_active_set` before its one-at-a-time steps
@@ -176,9 +170,10 @@ SMOOTH_TOL = 1e-10
 SMOOTH_MAX_ITER = 100
 
 
-def _smoothed(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+def _smoothed(regs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
               smoothing: float, start: np.ndarray) -> np.ndarray:
-    """The smoothed problem of :func:`_bounded`, a bound-constrained convex quadratic program
+    """The smoothed problem of :func:`_bounded` (``regs``: its regularized Gram matrices,
+    one per frame or one shared), a bound-constrained convex quadratic program
     with a block-tridiagonal Hessian, by projected Newton steps (Bertsekas 1982) from
     ``start`` (the frames solved alone, each a good guess of which weights the bounds hold;
     from the clipped unconstrained solutions it took 151 steps, not 12): on the variables not
@@ -188,28 +183,28 @@ def _smoothed(gs: list[np.ndarray], bs: np.ndarray, lo: np.ndarray, hi: np.ndarr
     trust-region solver stopped at its iteration limit far from the optimum, and a change of
     1e-12 in the data moved its weights by 0.09.)"""
     f, n = bs.shape
-    h = sp.block_diag([_regularized(gs[min(i, len(gs) - 1)]) for i in range(f)], format="csr")
+    h = sp.block_diag([regs[min(i, len(regs) - 1)] for i in range(f)], format="csr")
     d = sp.kron(sp.diags([np.ones(f - 1), -np.ones(f - 1)], [1, 0], shape=(f - 1, f)),
                 sp.eye(n), format="csr")
     h = (h + smoothing * (d.T @ d)).tocsr()
     c = bs.reshape(-1)
     lo_all, hi_all = np.tile(lo, f), np.tile(hi, f)
     x = np.clip(start.reshape(-1), lo_all, hi_all)
-    tol = SMOOTH_TOL * max(1.0, float(np.abs(c).max(initial=0.0)))
+    scale = max(1.0, float(np.abs(c).max(initial=0.0)))
 
     def objective(v):
         return 0.5 * (v @ (h @ v)) - c @ v
 
-    for _ in range(SMOOTH_MAX_ITER + 1):
+    for it in range(SMOOTH_MAX_ITER + 1):
         g = h @ x - c
         gap = float(np.abs(x - np.clip(x - g, lo_all, hi_all)).max(initial=0.0))
-        if gap <= tol:
+        if gap <= SMOOTH_TOL * scale:
             break
-        if _ == SMOOTH_MAX_ITER:
+        if it == SMOOTH_MAX_ITER:
             warnings.warn(LangwidereWarning(
                 f"--smoothing: the smoothed weight solve stopped after {SMOOTH_MAX_ITER} "
-                f"steps, its projected gradient {gap / (tol / SMOOTH_TOL):.1e} of the data "
-                f"from the optimum (weights valid, not optimal)"), stacklevel=2)
+                f"steps, its projected gradient {gap / scale:.1e} of the data from the "
+                f"optimum (weights valid, not optimal)"), stacklevel=2)
             break
         eps = min(1e-8, gap)
         held = ((x <= lo_all + eps) & (g > 0)) | ((x >= hi_all - eps) & (g < 0))
