@@ -101,6 +101,9 @@ def run_blendshapes(args) -> dict:
         raise UsageError("--anim and --solve: expected one source of motion, got both")
     if args.budget < 0:
         raise UsageError(f"--budget: expected an integer >= 0, got {args.budget}")
+    fit_frames = FIT_FRAMES if args.fit_frames is None else args.fit_frames
+    if fit_frames < 1:
+        raise UsageError(f"--fit-frames: expected an integer >= 1, got {fit_frames}")
     check_samples(args.samples)
     if not args.tolerance > 0:
         raise UsageError(f"--tolerance: expected a length > 0 cm, got {args.tolerance}")
@@ -120,9 +123,6 @@ def run_blendshapes(args) -> dict:
     anim = read_animation(stage) if args.anim else None
     cache = read_point_cache(args.solve) if args.solve else None
     n_frames = len(anim["frames"]) if anim else (len(cache["frames"]) if cache else 0)
-    fit_frames = FIT_FRAMES if args.fit_frames is None else args.fit_frames
-    if fit_frames < 1:
-        raise UsageError(f"--fit-frames: expected an integer >= 1, got {fit_frames}")
     _warn_if_short_of_memory(head, n_frames, args.samples, fit_frames)
     opts = RigOptions(set_name=args.set_name, inbetweens=_inbetweens(args.inbetweens),
                       correctives=args.correctives, tolerance=args.tolerance,

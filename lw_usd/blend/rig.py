@@ -494,7 +494,8 @@ def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, 
     base, n = neutral[pts], len(neutral)
     solve = w is None
     fit = fit_kw is not None
-    exact.tick("total", nf * (1 + solve + fit) + (o.fit_frames if fit else 0))
+    total = nf * (1 + solve + fit) + (o.fit_frames if fit else 0)
+    exact.tick("total", total)
     if solve:
         solver = WeightSolver(neutral, shapes)
         proj = np.empty((nf, solver.width))
@@ -516,10 +517,9 @@ def _fit_long_take(exact: _Exact, shapes, w, o: RigOptions, fit_kw, timings, t, 
     timings["exact_frames"] = time.perf_counter() - t
     t = time.perf_counter()
     err0 = (e0, other_max, other_sq)
-    if fit_kw is None:
-        report["fit_frames"] = 0
+    if not fit:
         return w, (), np.zeros((0, 3), np.int64), err0, err0
-    tolerance, total = fit_kw["tolerance"], nf * (1 + solve + fit) + o.fit_frames
+    tolerance = fit_kw["tolerance"]
     key = np.maximum(e0[0], other_max)
     include = np.zeros(0, np.int64)
     best = None
