@@ -137,14 +137,13 @@ def _long_takes(head, seconds, set_name: str) -> list[dict]:
     import json
 
     from lw_usd.usd import write_head
+    from pipeline.demo import demo_script
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         write_head(head, tmp / "head.usda")
         for sec in seconds:
-            from pipeline.demo import demo_script
-
             script = demo_script(sec)
             script["speech"]["audio"] = "none"
             (tmp / "take.json").write_text(json.dumps(script))

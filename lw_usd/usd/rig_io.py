@@ -40,8 +40,7 @@ from lw_usd.usd.stage_io import (
 
 __all__ = ["write_rig", "read_rig", "compute_skin_points", "compute_part_transforms",
            "read_point_cache", "PointCache", "is_rig", "rig_layers", "read_rig_geometry",
-           "SKEL_NAME",
-           "ANIM_NAME", "SKIN_NAME", "RIG_KEY"]
+           "SKEL_NAME", "ANIM_NAME", "SKIN_NAME", "RIG_KEY"]
 
 SKEL_NAME = "Skel"
 ANIM_NAME = "Anim"
