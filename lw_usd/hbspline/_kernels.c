@@ -7,8 +7,9 @@
  * (Tessellation._stencil_batch and normal_scale) in the same order, so both give the same
  * bits: build with floating-point contraction off (no fused multiply-add) and without
  * fast-math. What it saves is memory traffic: the numpy path makes a dozen whole-array passes
- * per frame; here each net row is smoothed along v once and each output point is computed
- * from a few cached rows, in one pass.
+ * per frame; here each net row is smoothed along v when the first output row that needs it
+ * comes, into a ring of as many rows as the u programs reach (a few: the block's smoothed net
+ * never leaves the cache), and each output point is computed from them, in one pass.
  *
  * A program is (period, step, pad0, n_samples, starts int32[period + 1], code int32[3 * m],
  * coef float32[m]): sample j = q * period + r runs the instructions starts[r] .. starts[r+1]-1,
@@ -31,6 +32,9 @@
 #else
 #define LW_CLONES
 #endif
+
+/* The most rows of smoothed net the u programs may reach (a cubic stencil reaches 3 or 4). */
+#define LW_MAX_WINDOW 64
 
 enum { OP_ADD2 = 0, OP_SUB2 = 1, OP_MUL1 = 2, OP_ADD = 3, OP_SUB = 4, OP_MULADD = 5,
        OP_SCALE = 6 };
@@ -127,19 +131,90 @@ static void run_program(const Program *p, const float *src, int len, float *out)
 typedef struct {
     const double *x;
     float *pts, *nrm, *ext, *work;
+    int *tag;                                   /* the padded row each ring slot holds */
     const Program *v0, *v1, *u0, *u1;
-    int nu, nv, npu, npv, nf, f0, f1;
+    int nu, nv, npu, npv, nf, f0, f1, win;
     float k;
 } Block;
+
+/* The rows of the padded u axis a program's phase r reads (relative to its repeat's first
+ * row, q * step): taps lo..hi. */
+static void phase_taps(const Program *p, int r, int *lo, int *hi)
+{
+    for (int m = p->starts[r]; m < p->starts[r + 1]; m++) {
+        const int op = p->code[3 * m];
+        if (op == OP_SCALE) continue;
+        const int a = p->code[3 * m + 1];
+        *lo = a < *lo ? a : *lo;
+        *hi = a > *hi ? a : *hi;
+        if (op == OP_ADD2 || op == OP_SUB2) {
+            const int b = p->code[3 * m + 2];
+            *lo = b < *lo ? b : *lo;
+            *hi = b > *hi ? b : *hi;
+        }
+    }
+}
+
+/* Rows of smoothed net the u pass needs at once: one more than the farthest tap of the u
+ * programs (the ring's size; see surface_block). */
+static int u_window(const Program *u0, const Program *u1)
+{
+    int lo = 0, hi = 0;
+    for (int r = 0; r < u0->period; r++) phase_taps(u0, r, &lo, &hi);
+    for (int r = 0; r < u1->period; r++) phase_taps(u1, r, &lo, &hi);
+    return hi + 1;
+}
+
+/* Phase r of program p (every tap a row of len floats: rows[tap]) into out, as run_program
+ * does for one sample: the same operations on the same elements in the same order. */
+LW_CLONES
+static void run_rows(const Program *p, int r, float *const *rows, Py_ssize_t len, float *out)
+{
+    for (int ins = p->starts[r]; ins < p->starts[r + 1]; ins++) {
+        const int op = p->code[3 * ins];
+        const float c = p->coef[ins];
+        float *o = out;
+        const float *sa = op == OP_SCALE ? NULL : rows[p->code[3 * ins + 1]];
+        const float *sb = (op == OP_ADD2 || op == OP_SUB2) ? rows[p->code[3 * ins + 2]] : NULL;
+        switch (op) {
+        case OP_ADD2: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] + sb[e]; break;
+        case OP_SUB2: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] - sb[e]; break;
+        case OP_MUL1: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] * c; break;
+        case OP_ADD: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] + sa[e]; break;
+        case OP_SUB: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] - sa[e]; break;
+        case OP_MULADD:
+            for (Py_ssize_t e = 0; e < len; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
+            break;
+        default: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] * c; break;
+        }
+    }
+}
+
+/* Padded u row pr (net row pr - pad0, wrapped) smoothed along v, the block's frames side by
+ * side: points into a, v derivatives into d (if normals). */
+LW_CLONES
+static void smooth_row(const Block *g, int pr, float *XP, float *a, float *d)
+{
+    const int len = 3 * (g->f1 - g->f0), npv = g->npv, nv = g->nv, pv0 = g->v0->pad0;
+    const Py_ssize_t cv_stride = (Py_ssize_t)g->nf * 3;
+    const int row = wrap((Py_ssize_t)pr - g->u0->pad0, g->nu);
+    const double *xrow = g->x + (Py_ssize_t)row * nv * cv_stride + (Py_ssize_t)g->f0 * 3;
+    for (int col = 0; col < npv; col++) {
+        const double *src = xrow + (Py_ssize_t)wrap(col - pv0, nv) * cv_stride;
+        float *dst = XP + (Py_ssize_t)col * len;
+        for (int e = 0; e < len; e++) dst[e] = (float)src[e];
+    }
+    run_program(g->v0, XP, len, a);
+    if (d != NULL) run_program(g->v1, XP, len, d);
+}
 
 /* The arithmetic of stencil_surface (arguments checked, no Python objects touched). */
 LW_CLONES
 static void surface_block(const Block *g)
 {
-    const double *x = g->x;
     float *pts = g->pts, *nrm = g->nrm, *ext = g->ext;
-    const Program *v0 = g->v0, *v1 = g->v1, *u0 = g->u0, *u1 = g->u1;
-    const int nu = g->nu, nv = g->nv, npu = g->npu, npv = g->npv, nf = g->nf, f0 = g->f0;
+    const Program *v0 = g->v0, *u0 = g->u0, *u1 = g->u1;
+    const int nf = g->nf, f0 = g->f0, win = g->win;
     const float k = g->k;
     const int normals = nrm != NULL, extents = ext != NULL;
     const int nvs = v0->n_s, nus = u0->n_s;
@@ -147,45 +222,37 @@ static void surface_block(const Block *g)
     const int b = g->f1 - f0, len = 3 * b;
     const Py_ssize_t row_len = (Py_ssize_t)nvs * len;
     float *XP = g->work;                        /* one padded net row, float32 */
-    float *A = XP + (Py_ssize_t)npv * len, *D = A + (Py_ssize_t)npu * row_len;
-    float *P = D + (Py_ssize_t)npu * row_len, *SU = P + row_len, *SV = SU + row_len;
+    float *A = XP + (Py_ssize_t)g->npv * len, *D = A + (Py_ssize_t)win * row_len;
+    float *P = D + (Py_ssize_t)win * row_len, *SU = P + row_len, *SV = SU + row_len;
     float *N = SV + row_len, *LO = N + row_len, *HI = LO + row_len;
-    const Py_ssize_t cv_stride = (Py_ssize_t)nf * 3;
-    const int pu0 = u0->pad0, pv0 = v0->pad0;
+    float *rows_a[LW_MAX_WINDOW], *rows_d[LW_MAX_WINDOW];   /* win: checked */
+    int *tag = g->tag;
     int any_nan = 0;
+    (void)nf;
 
-    /* v pass: every net row once (padded rows are copies of the rows they wrap), the block's
-     * frames side by side */
-    for (int row = 0; row < nu; row++) {
-        const double *xrow = x + (Py_ssize_t)row * nv * cv_stride + (Py_ssize_t)f0 * 3;
-        for (int col = 0; col < npv; col++) {
-            const double *src = xrow + (Py_ssize_t)wrap(col - pv0, nv) * cv_stride;
-            float *dst = XP + (Py_ssize_t)col * len;
-            for (int e = 0; e < len; e++) dst[e] = (float)src[e];
-        }
-        run_program(v0, XP, len, A + (Py_ssize_t)(row + pu0) * row_len);
-        if (normals) run_program(v1, XP, len, D + (Py_ssize_t)(row + pu0) * row_len);
-    }
-    for (int pr = 0; pr < npu; pr++) {          /* the padded rows */
-        const int src = wrap(pr - pu0, nu) + pu0;
-        if (pr == src) continue;
-        memcpy(A + (Py_ssize_t)pr * row_len, A + (Py_ssize_t)src * row_len, sizeof(float) * row_len);
-        if (normals)
-            memcpy(D + (Py_ssize_t)pr * row_len, D + (Py_ssize_t)src * row_len, sizeof(float) * row_len);
-    }
-    /* u pass, one output row at a time, every frame at once: P[(j * b + fb) * 3 + c] */
-    Program u0_row = *u0, u1_row = *u1;
-    u0_row.n_s = u1_row.n_s = 1;
+    for (int s = 0; s < win; s++) tag[s] = -1;
+    /* u pass, one output row at a time, every frame at once: P[(j * b + fb) * 3 + c]; the
+     * smoothed rows it reads are made as they are first needed, into slot (row % win) of the
+     * ring (the rows one output row reads span fewer than win rows, so they never share a
+     * slot, and later output rows read later rows: each is smoothed once, pads included) */
     for (int i = 0; i < nus; i++) {
-        /* output row i is phase r, repeat q of the u programs: shift the source by q rows */
+        /* output row i is phase r, repeat q of the u programs (the same period and step) */
         const int r = i % u0->period, q = i / u0->period;
-        const int ru = i % u1->period, qu = i / u1->period;
-        Program pu = u0_row, pd = u1_row;
-        pu.starts = u0->starts + r;
-        pu.period = 1;
-        pd.starts = u1->starts + ru;
-        pd.period = 1;
-        run_program(&pu, A + (Py_ssize_t)q * u0->step * row_len, (int)row_len, P);
+        const int base = q * u0->step;
+        int lo = win, hi = -1;
+        phase_taps(u0, r, &lo, &hi);
+        if (normals) phase_taps(u1, r, &lo, &hi);
+        for (int t = lo; t <= hi; t++) {
+            const int pr = base + t, slot = pr % win;
+            if (tag[slot] != pr) {
+                smooth_row(g, pr, XP, A + (Py_ssize_t)slot * row_len,
+                           normals ? D + (Py_ssize_t)slot * row_len : NULL);
+                tag[slot] = pr;
+            }
+            rows_a[t] = A + (Py_ssize_t)slot * row_len;
+            rows_d[t] = D + (Py_ssize_t)slot * row_len;
+        }
+        run_rows(u0, r, rows_a, row_len, P);
         if (extents) {
             if (i == 0)
                 for (Py_ssize_t m = 0; m < row_len; m++) { LO[m] = P[m]; HI[m] = P[m]; }
@@ -200,8 +267,8 @@ static void surface_block(const Block *g)
             any_nan |= nan;
         }
         if (normals) {
-            run_program(&pd, A + (Py_ssize_t)qu * u1->step * row_len, (int)row_len, SU);
-            run_program(&pu, D + (Py_ssize_t)q * u0->step * row_len, (int)row_len, SV);
+            run_rows(u1, r, rows_a, row_len, SU);
+            run_rows(u0, r, rows_d, row_len, SV);
             const Py_ssize_t m3 = row_len / 3;
             for (Py_ssize_t m = 0; m < m3; m++) {      /* normal_scale, operation by operation */
                 const float *a = SU + 3 * m, *d = SV + 3 * m;
@@ -212,7 +279,7 @@ static void surface_block(const Block *g)
                 t = n1 * n1; s = s + t;
                 n2 = a[0] * d[1]; t = a[1] * d[0]; n2 = n2 - t;
                 t = n2 * n2; s = s + t;
-                s = (s > 1e-20f || s != s) ? s : 1e-20f;
+                s = s < 1e-20f ? 1e-20f : s;          /* np.maximum: a NaN stays */
                 s = sqrtf(s);
                 s = 1.0f / s;
                 N[3 * m] = n0 * s;
@@ -220,16 +287,21 @@ static void surface_block(const Block *g)
                 N[3 * m + 2] = n2 * s;
             }
         }
+        /* row i of every frame: point j of frame fb is at P[(j * b + fb) * 3] */
+        const Py_ssize_t step = (Py_ssize_t)b * 3;
         for (int fb = 0; fb < b; fb++) {
-            const Py_ssize_t f = f0 + fb;
-            float *po = pts + (f * npts + (Py_ssize_t)i * nvs) * 3;
-            for (int j = 0; j < nvs; j++)
-                for (int c = 0; c < 3; c++)
-                    po[j * 3 + c] = P[((Py_ssize_t)j * b + fb) * 3 + c] * k;
+            const Py_ssize_t at = ((f0 + fb) * npts + (Py_ssize_t)i * nvs) * 3;
+            float *po = pts + at;
+            const float *ps = P + (Py_ssize_t)fb * 3;
+            for (int j = 0; j < nvs; j++, po += 3, ps += step) {
+                po[0] = ps[0] * k; po[1] = ps[1] * k; po[2] = ps[2] * k;
+            }
             if (normals) {
-                float *no = nrm + (f * npts + (Py_ssize_t)i * nvs) * 3;
-                for (int j = 0; j < nvs; j++)
-                    for (int c = 0; c < 3; c++) no[j * 3 + c] = N[((Py_ssize_t)j * b + fb) * 3 + c];
+                float *no = nrm + at;
+                const float *ns = N + (Py_ssize_t)fb * 3;
+                for (int j = 0; j < nvs; j++, no += 3, ns += step) {
+                    no[0] = ns[0]; no[1] = ns[1]; no[2] = ns[2];
+                }
             }
         }
     }
@@ -283,6 +355,7 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
     const Py_ssize_t npts = (Py_ssize_t)nus * nvs;
     if (nu < 1 || nv < 1 || nf < 1 || f0 < 0 || f1 > nf || f0 >= f1 || npu < nu || npv < nv
         || v1->n_s != nvs || u1->n_s != nus || v0->pad0 != v1->pad0 || u0->pad0 != u1->pad0
+        || u0->period != u1->period || u0->step != u1->step
         || u0->pad0 < 0 || v0->pad0 < 0 || nu + u0->pad0 > npu || nv + v0->pad0 > npv
         || bx.len != (Py_ssize_t)sizeof(double) * nu * nv * nf * 3
         || bp.len != (Py_ssize_t)sizeof(float) * nf * npts * 3
@@ -308,16 +381,22 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
             }
         }
     }
-    const int b = f1 - f0, len = 3 * b;
+    const int b = f1 - f0, len = 3 * b, win = u_window(u0, u1);
+    if (win > LW_MAX_WINDOW) {
+        PyErr_Format(PyExc_ValueError, "stencil_surface: the u programs reach %d rows (at most "
+                     "%d)", win, LW_MAX_WINDOW);
+        goto done;
+    }
     const Py_ssize_t row_len = (Py_ssize_t)nvs * len;       /* a smoothed row: the block's frames */
-    const Py_ssize_t need = (Py_ssize_t)npv * len + 2L * npu * row_len + 6L * row_len;
+    const Py_ssize_t need = (Py_ssize_t)npv * len + 2L * win * row_len + 6L * row_len;
     if (bw.len < (Py_ssize_t)sizeof(float) * need) {
         PyErr_SetString(PyExc_ValueError, "stencil_surface: workspace too small");
         goto done;
     }
+    int tag[LW_MAX_WINDOW];
     Block blk = {(const double *)bx.buf, (float *)bp.buf, normals ? (float *)bn.buf : NULL,
-                 extents ? (float *)be.buf : NULL, (float *)bw.buf, v0, v1, u0, u1,
-                 nu, nv, npu, npv, nf, f0, f1, k};
+                 extents ? (float *)be.buf : NULL, (float *)bw.buf, tag, v0, v1, u0, u1,
+                 nu, nv, npu, npv, nf, f0, f1, win, k};
     Py_BEGIN_ALLOW_THREADS
     surface_block(&blk);
     Py_END_ALLOW_THREADS
@@ -392,7 +471,8 @@ done:
 
 static PyMethodDef methods[] = {
     {"stencil_surface", stencil_surface, METH_VARARGS,
-     "stencil_surface(x, nu, nv, nf, f0, f1, v0, v1, u0, u1, k, points, normals, extent, work)\n"
+     "stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, v0, v1, u0, u1, k, points, normals, "
+     "extent, work)\n"
      "Points, unit normals (or None) and extents (or None) of frames f0..f1-1."},
     {"csr_matmul", csr_matmul, METH_VARARGS,
      "csr_matmul(n_row, n_col, n_vecs, indptr, indices, data, x, out)\n"

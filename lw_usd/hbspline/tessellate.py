@@ -29,6 +29,7 @@ from lw_usd.hbspline.hierarchy import (  # _kernels: or None
 from lw_usd.hbspline.stencil import (
     Stencil,
     kernel_program,
+    kernel_window,
     make_stencil,
     normal_scale,
     run_ops,
@@ -356,12 +357,13 @@ class Tessellation:
         npu, npv = self._padded_net_shape
         b = f1 - f0
         row = self.shape[1] * 3 * b
-        work = sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
-            npv * 3 * b + (2 * npu + 6) * row, np.float32))
         progs = self._cache.get(("kprog",))
         if progs is None:
             progs = self._cache[("kprog",)] = tuple(
                 kernel_program(st, d) for st in (sv, su) for d in (0, 1))
+        win = kernel_window(*progs[2:])
+        work = sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
+            npv * 3 * b + (2 * win + 6) * row, np.float32))
         k = float(np.float32(su.scale[0] * sv.scale[0]))
         _kernels.stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, *progs, k, out[0],
                                  out[1] if len(out) > 1 else None, extent, work)

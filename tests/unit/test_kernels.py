@@ -132,6 +132,34 @@ def test_stencil_kernel_refuses_what_it_cannot_do():
                                 work)
     with pytest.raises((ValueError, BufferError, TypeError)):
         kernels.stencil_surface(x[:, ::2], *args[1:], *progs, 1.0, pts, None, None, work)
+    other = list(progs[3])
+    other[1] += 1                               # u derivative stepping unlike the u basis
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        kernels.stencil_surface(*args, *progs[:3], tuple(other), 1.0, pts, None, None, work)
+    # the workspace the tessellation sizes (a ring of kernel_window rows) is exactly enough
+    row = tess.shape[1] * 3
+    need = npv * 3 + (2 * stencil.kernel_window(*progs[2:]) + 6) * row
+    kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:need])
+    with pytest.raises(ValueError, match="workspace too small"):
+        kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:need - 1])
+
+
+@pytest.mark.parametrize("samples", [1, 3, 4, 8])
+def test_kernel_window_is_one_past_the_farthest_row_read(samples):
+    """The ring of smoothed rows the kernel keeps holds every row one output row reads:
+    one more than the farthest tap of the u programs, decoded from their instructions."""
+    tess = make_tessellation(bumpy_hierarchy(), samples, level=2)
+    su = tess._stencils[0]
+    far = 0
+    for d in (0, 1):
+        for phase in stencil.stencil_program(su, d):
+            for op, a, b, _ in phase:
+                if op == stencil._SCALE:
+                    continue
+                far = max(far, a, b if op in (stencil._ADD2, stencil._SUB2) else 0)
+    progs = [stencil.kernel_program(su, d) for d in (0, 1)]
+    assert stencil.kernel_window(*progs) == far + 1
+    assert 3 <= far + 1 <= 8                    # a cubic stencil: a few rows, not the net
 
 
 @needs_kernels
