@@ -214,7 +214,7 @@ static void surface_block(const Block *g)
 {
     float *pts = g->pts, *nrm = g->nrm, *ext = g->ext;
     const Program *v0 = g->v0, *u0 = g->u0, *u1 = g->u1;
-    const int nf = g->nf, f0 = g->f0, win = g->win;
+    const int f0 = g->f0, win = g->win;
     const float k = g->k;
     const int normals = nrm != NULL, extents = ext != NULL;
     const int nvs = v0->n_s, nus = u0->n_s;
@@ -228,7 +228,6 @@ static void surface_block(const Block *g)
     float *rows_a[LW_MAX_WINDOW], *rows_d[LW_MAX_WINDOW];   /* win: checked */
     int *tag = g->tag;
     int any_nan = 0;
-    (void)nf;
 
     for (int s = 0; s < win; s++) tag[s] = -1;
     /* u pass, one output row at a time, every frame at once: P[(j * b + fb) * 3 + c]; the
