@@ -357,11 +357,11 @@ class Tessellation:
         npu, npv = self._padded_net_shape
         b = f1 - f0
         row = self.shape[1] * 3 * b
-        progs = self._cache.get(("kprog",))
-        if progs is None:
-            progs = self._cache[("kprog",)] = tuple(
-                kernel_program(st, d) for st in (sv, su) for d in (0, 1))
-        win = kernel_window(*progs[2:])
+        got = self._cache.get(("kprog",))
+        if got is None:
+            progs = tuple(kernel_program(st, d) for st in (sv, su) for d in (0, 1))
+            got = self._cache[("kprog",)] = (progs, kernel_window(*progs[2:]))
+        progs, win = got
         work = sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
             npv * 3 * b + (2 * win + 6) * row, np.float32))
         k = float(np.float32(su.scale[0] * sv.scale[0]))
