@@ -47,13 +47,14 @@ def dask_client(address: str, *, verbose: bool = False):
     return client
 
 
-def executor(workers: int, n_jobs: int, client=None, make_job=None):
+def executor(workers: int, n_jobs: int, client=None, make_job=None, job_dir=None):
     """A function ``run(fn, jobs) -> iterator of results in completion order``.
 
     ``make_job() -> (key, job)``, for local runs: computes this process's job (and, with
     ``--workers``, the job handed to every pool process, which then rebuilds nothing); with a
     pool it is called after the pool processes were started, so their start-up (imports)
-    overlaps this process reading the animation and building the evaluator.
+    overlaps this process reading the animation and building the evaluator. ``job_dir``: a
+    folder where that job is written for the pool processes to read (see :class:`_JobPost`).
     """
     if client is not None:
         from dask.distributed import as_completed
@@ -88,9 +89,10 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None):
             # next chunk, stop flag, reports, and this process (a pool process stops claiming
             # when it is gone, e.g. killed: no orphan goes on baking)
             shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue(), os.getpid())
-            with _job_inbox(ctx, make_job is not None) as inbox, \
+            with _job_inbox(ctx, make_job is not None, job_dir) as inbox, \
                     ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
-                                        initializer=_pool_init, initargs=(inbox, *shared)) as pool:
+                                        initializer=_pool_init,
+                                        initargs=(inbox and inbox.queue, *shared)) as pool:
                 # the pool processes are started by a thread, so this process never waits
                 # for them (a fork server still importing what they bake with) to bake
                 futures: list = []
@@ -106,8 +108,7 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None):
                         finally:                   # None: a worker builds its own job
                             if job is not None:     # pickled once; scipy's CSR
                                 job = csr.dumps(job)  # matrices as Csr (see there)
-                            for _ in range(n_pool):
-                                inbox.put(job)
+                            inbox.post(job, n_pool)
                     while (i := _claim(shared, len(jobs))) is not None:
                         yield fn(*jobs[i])
                         done.add(i)
@@ -220,19 +221,73 @@ class _NoWorkers:
             self.told = now
 
 
+class _JobPost:
+    """How this process's job reaches the pool processes: pickled once and written to a
+    temporary file in ``folder`` (the chunks' folder), whose name each pool process gets
+    through the queue and reads; without a folder, or where it cannot be written, the pickle
+    goes through the queue itself. The default head's job is 25 MB: through the queue's pipe
+    it reached the pool process 0.1-0.13 s after it was sent (this process baking meanwhile),
+    which is that much of its share of the chunks left to this process. A pool process that
+    cannot read the file builds its own job. The file goes with the pool; a killed bake's is
+    a stale temporary, removed by the next bake of the shot."""
+
+    def __init__(self, ctx, folder) -> None:
+        self.queue = ctx.Queue()
+        self.folder = folder
+        self.path = None
+
+    def post(self, job: bytes | None, n: int) -> None:
+        """Hand ``job`` (None: each builds its own) to ``n`` pool processes."""
+        message = job
+        if job is not None and self.folder is not None:
+            from pathlib import Path
+
+            from lw_usd.procs import create_temporary
+
+            try:
+                self.path = create_temporary(Path(self.folder) / "job.pickle")
+                self.path.write_bytes(job)
+                message = os.fspath(self.path)
+            except OSError:
+                message = job
+        for _ in range(n):
+            self.queue.put(message)
+
+    def close(self) -> None:
+        """Once the pool is gone. A job no process read (one that did not start, or died
+        before reading it) must not hold up this process's exit: a queue's feeder thread is
+        joined at exit, and it would wait forever to write the job into a pipe nobody reads
+        (``lw bake`` printed its error, then hung)."""
+        self.queue.cancel_join_thread()
+        self.queue.close()
+        if self.path is not None:
+            try:
+                self.path.unlink(missing_ok=True)
+            except OSError:           # removed by the next bake of the shot (a temporary)
+                pass
+
+
+def _read_job(message):
+    """The job a pool process got (:class:`_JobPost`): the pickle itself, or the name of the
+    file holding it; None if there is none or the file cannot be read."""
+    if isinstance(message, str):
+        try:
+            with open(message, "rb") as fh:
+                return fh.read()
+        except OSError:
+            return None
+    return message
+
+
 @contextmanager
-def _job_inbox(ctx, wanted: bool):
-    """The queue that hands this process's job to the pool processes (None if not
-    ``wanted``). Once the pool is gone, a job no process read (one that did not start, or
-    died before reading it) must not hold up this process's exit: a queue's feeder thread
-    is joined at exit, and it would wait forever to write the job into a pipe nobody reads
-    (``lw bake`` printed its error, then hung)."""
-    inbox = ctx.Queue() if wanted else None
+def _job_inbox(ctx, wanted: bool, folder=None):
+    """The :class:`_JobPost` that hands this process's job to the pool processes (None if
+    not ``wanted``), closed once the pool is gone."""
+    inbox = _JobPost(ctx, folder) if wanted else None
     try:
         yield inbox
     finally:
         if inbox is not None:
-            inbox.cancel_join_thread()
             inbox.close()
 
 
@@ -299,7 +354,7 @@ def _pool_init(inbox, *shared) -> None:
         signal.signal(signal.SIGTERM, _on_sigterm)
     _watch_owner(shared[3])
     _preload()                 # while the parent builds the job (else unpickling it imports)
-    job = inbox.get() if inbox is not None else None
+    job = _read_job(inbox.get()) if inbox is not None else None
     if job is not None:
         import pickle
 

@@ -4,6 +4,7 @@ process; a pool that cannot start, a pool process that dies, the bake killed or 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 from bake_helpers import bake_ok, tree_bytes
@@ -369,3 +370,37 @@ def _long_bake(tmp_path, workers: int):
     cmd = [sys.executable, "-m", "pipeline", "bake", str(head), str(anim), "-o",
            str(tmp_path / "shot.usd"), "--chunk", "5", "--workers", str(workers), "--quiet"]
     return cmd, tmp_path / "shot.chunks"
+
+
+def test_the_job_reaches_the_pool_through_a_file_removed_with_the_pool(tmp_path):
+    """The parent's job is written once to a temporary file in the chunks' folder, each pool
+    process gets its name and reads it; the file goes when the pool does. Where the folder
+    cannot be written the pickle goes through the queue; a file that cannot be read leaves the
+    pool process to build its own job (None)."""
+    import multiprocessing as mp
+
+    from lw_usd.procs import stale_temporaries
+    from pipeline import executors
+
+    ctx = mp.get_context()
+    job = b"a pickled job" * 1000
+    post = executors._JobPost(ctx, tmp_path)
+    post.post(job, 2)
+    names = [post.queue.get(timeout=10) for _ in range(2)]
+    assert names[0] == names[1] and isinstance(names[0], str)
+    assert Path(names[0]).parent == tmp_path and Path(names[0]).name.startswith(".job.")
+    assert executors._read_job(names[0]) == job
+    assert stale_temporaries(tmp_path) == []             # a live writer's file is not stale
+    post.close()
+    assert list(tmp_path.iterdir()) == []
+    assert executors._read_job(names[0]) is None          # gone: the pool process builds its own
+
+    post = executors._JobPost(ctx, tmp_path / "missing")  # cannot be written: the queue
+    post.post(job, 1)
+    assert executors._read_job(post.queue.get(timeout=10)) == job
+    post.close()
+    post = executors._JobPost(ctx, tmp_path)             # no job: each builds its own
+    post.post(None, 1)
+    assert executors._read_job(post.queue.get(timeout=10)) is None
+    post.close()
+    assert list(tmp_path.iterdir()) == []
