@@ -528,7 +528,7 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
             return key, composed.job(spec)
     else:                             # nothing to evaluate here (Dask workers read the
         composed.drop()               # inputs themselves; or every chunk is reused)
-    run = executor(args.workers, len(todo), client, make_job, job_dir=chunk_dir)
+    run = executor(args.workers, len(todo), client, make_job)
     for path in run(bake_chunk, todo):
         name = Path(path).stem.split("_")
         progress.update(int(name[2]) - int(name[1]) + 1)

@@ -47,14 +47,14 @@ def dask_client(address: str, *, verbose: bool = False):
     return client
 
 
-def executor(workers: int, n_jobs: int, client=None, make_job=None, job_dir=None):
+def executor(workers: int, n_jobs: int, client=None, make_job=None):
     """A function ``run(fn, jobs) -> iterator of results in completion order``.
 
     ``make_job() -> (key, job)``, for local runs: computes this process's job (and, with
     ``--workers``, the job handed to every pool process, which then rebuilds nothing); with a
     pool it is called after the pool processes were started, so their start-up (imports)
-    overlaps this process reading the animation and building the evaluator. ``job_dir``: a
-    folder where that job is written for the pool processes to read (see :class:`_JobPost`).
+    overlaps this process reading the animation and building the evaluator (the job reaches
+    them as :class:`_JobPost` says).
     """
     if client is not None:
         from dask.distributed import as_completed
@@ -89,7 +89,7 @@ def executor(workers: int, n_jobs: int, client=None, make_job=None, job_dir=None
             # next chunk, stop flag, reports, and this process (a pool process stops claiming
             # when it is gone, e.g. killed: no orphan goes on baking)
             shared = (ctx.Value("l", 0), ctx.Value("b", 0), ctx.Queue(), os.getpid())
-            with _job_inbox(ctx, make_job is not None, job_dir) as inbox, \
+            with _job_inbox(ctx, make_job is not None) as inbox, \
                     ProcessPoolExecutor(max_workers=n_pool, mp_context=ctx,
                                         initializer=_pool_init,
                                         initargs=(inbox and inbox.queue, *shared)) as pool:
@@ -221,31 +221,45 @@ class _NoWorkers:
             self.told = now
 
 
+JOB_FILE = "lw-bake-job.pickle"   # the temporary files of the pool's jobs are named for it
+
+
 class _JobPost:
     """How this process's job reaches the pool processes: pickled once and written to a
-    temporary file in ``folder`` (the chunks' folder), whose name each pool process gets
-    through the queue and reads; without a folder, or where it cannot be written, the pickle
-    goes through the queue itself. The default head's job is 25 MB: through the queue's pipe
-    it reached the pool process 0.1-0.13 s after it was sent (this process baking meanwhile),
-    which is that much of its share of the chunks left to this process. A pool process that
-    cannot read the file builds its own job. The file goes with the pool; a killed bake's is
-    a stale temporary, removed by the next bake of the shot."""
+    temporary file in ``folder`` (default: the system's temporary folder, local where the
+    shot may be on a network share), whose name each pool process gets through the queue and
+    reads; where the folder cannot be written, the pickle goes through the queue itself. The
+    default head's job is 25 MB: through the queue's pipe it reached the pool process
+    0.1-0.13 s after it was sent (this process baking meanwhile), which is that much of its
+    share of the chunks left to this process. A pool process that cannot read the file builds
+    its own job. The file goes with the pool; a killed bake's (its writer's pid is gone) is
+    removed by the next bake that posts a job."""
 
-    def __init__(self, ctx, folder) -> None:
+    def __init__(self, ctx, folder=None) -> None:
+        import tempfile
+
         self.queue = ctx.Queue()
-        self.folder = folder
+        self.folder = tempfile.gettempdir() if folder is None else folder
         self.path = None
 
     def post(self, job: bytes | None, n: int) -> None:
         """Hand ``job`` (None: each builds its own) to ``n`` pool processes."""
         message = job
-        if job is not None and self.folder is not None:
+        if job is not None:
             from pathlib import Path
 
-            from lw_usd.procs import create_temporary
+            from lw_usd.procs import create_temporary, stale_temporaries
 
             try:
-                self.path = create_temporary(Path(self.folder) / "job.pickle")
+                for left in stale_temporaries(self.folder, Path(JOB_FILE).stem):
+                    try:
+                        left.unlink(missing_ok=True)
+                    except OSError:   # another user's, in a shared temporary folder
+                        pass
+            except OSError:           # a folder that cannot be listed
+                pass
+            try:
+                self.path = create_temporary(Path(self.folder) / JOB_FILE)
                 self.path.write_bytes(job)
                 message = os.fspath(self.path)
             except OSError:
@@ -263,7 +277,7 @@ class _JobPost:
         if self.path is not None:
             try:
                 self.path.unlink(missing_ok=True)
-            except OSError:           # removed by the next bake of the shot (a temporary)
+            except OSError:           # removed by a later bake (a stale temporary)
                 pass
 
 
@@ -280,10 +294,10 @@ def _read_job(message):
 
 
 @contextmanager
-def _job_inbox(ctx, wanted: bool, folder=None):
+def _job_inbox(ctx, wanted: bool):
     """The :class:`_JobPost` that hands this process's job to the pool processes (None if
     not ``wanted``), closed once the pool is gone."""
-    inbox = _JobPost(ctx, folder) if wanted else None
+    inbox = _JobPost(ctx) if wanted else None
     try:
         yield inbox
     finally:

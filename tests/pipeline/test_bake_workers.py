@@ -373,10 +373,10 @@ def _long_bake(tmp_path, workers: int):
 
 
 def test_the_job_reaches_the_pool_through_a_file_removed_with_the_pool(tmp_path):
-    """The parent's job is written once to a temporary file in the chunks' folder, each pool
-    process gets its name and reads it; the file goes when the pool does. Where the folder
-    cannot be written the pickle goes through the queue; a file that cannot be read leaves the
-    pool process to build its own job (None)."""
+    """The parent's job is written once to a temporary file, each pool process gets its name
+    and reads it; the file goes when the pool does, and a killed bake's with the next post.
+    Where the folder cannot be written the pickle goes through the queue; a file that cannot
+    be read leaves the pool process to build its own job (None)."""
     import multiprocessing as mp
 
     from lw_usd.procs import stale_temporaries
@@ -384,11 +384,15 @@ def test_the_job_reaches_the_pool_through_a_file_removed_with_the_pool(tmp_path)
 
     ctx = mp.get_context()
     job = b"a pickled job" * 1000
+    killed = tmp_path / ".lw-bake-job.999999999-00.tmp.pickle"   # a pid nobody has
+    killed.write_bytes(b"left by a killed bake")
     post = executors._JobPost(ctx, tmp_path)
     post.post(job, 2)
+    assert not killed.exists()
     names = [post.queue.get(timeout=10) for _ in range(2)]
     assert names[0] == names[1] and isinstance(names[0], str)
-    assert Path(names[0]).parent == tmp_path and Path(names[0]).name.startswith(".job.")
+    assert Path(names[0]).parent == tmp_path
+    assert Path(names[0]).name.startswith(".lw-bake-job.")
     assert executors._read_job(names[0]) == job
     assert stale_temporaries(tmp_path) == []             # a live writer's file is not stale
     post.close()
