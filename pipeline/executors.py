@@ -248,7 +248,7 @@ class _JobPost:
         if job is not None:
             from pathlib import Path
 
-            from lw_usd.procs import create_temporary, stale_temporaries
+            from lw_usd.procs import stale_temporaries, temporary_path
 
             try:
                 for left in stale_temporaries(self.folder, Path(JOB_FILE).stem):
@@ -258,10 +258,14 @@ class _JobPost:
                         pass
             except OSError:           # a folder that cannot be listed
                 pass
-            try:
-                self.path = create_temporary(Path(self.folder) / JOB_FILE)
-                self.path.write_bytes(job)
-                message = os.fspath(self.path)
+            try:                      # readable by this user alone (a shared /tmp)
+                path = temporary_path(Path(self.folder) / JOB_FILE)
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                             | getattr(os, "O_BINARY", 0), 0o600)
+                self.path = path
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(job)
+                message = os.fspath(path)
             except OSError:
                 message = job
         for _ in range(n):

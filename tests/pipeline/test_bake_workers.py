@@ -394,6 +394,8 @@ def test_the_job_reaches_the_pool_through_a_file_removed_with_the_pool(tmp_path)
     assert Path(names[0]).parent == tmp_path
     assert Path(names[0]).name.startswith(".lw-bake-job.")
     assert executors._read_job(names[0]) == job
+    if os.name == "posix":                                # this user's alone
+        assert Path(names[0]).stat().st_mode & 0o077 == 0
     assert stale_temporaries(tmp_path) == []             # a live writer's file is not stale
     post.close()
     assert list(tmp_path.iterdir()) == []
