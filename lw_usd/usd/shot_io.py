@@ -307,6 +307,33 @@ def _layers_rate(layers: Sequence[Sdf.Layer]) -> float:
                  if layer.HasTimeCodesPerSecond() or layer.HasFramesPerSecond()), 24.0)
 
 
+def _parse_together(paths: Sequence[str | os.PathLike]) -> list:
+    """Parse the files of ``paths`` at the same time, one thread each but the first (pxr's
+    parser lets go of the GIL: the default head's 2.8 MB ``head.usda`` and a 100 s take,
+    87-134 ms one after the other, 75-93 ms together). The layers are returned to be held
+    while :func:`~lw_usd.usd.stage_io.open_stage` opens each file (it finds them parsed); a
+    file that fails to parse here is left to it, which says why in one line."""
+    import threading
+
+    layers: list = [None] * len(paths)
+
+    def parse(i: int) -> None:
+        try:
+            if Path(os.fspath(paths[i])).is_file():
+                layers[i] = Sdf.Layer.FindOrOpen(os.fspath(paths[i]))
+        except Exception:  # noqa: BLE001 - open_stage raises the error, with its message
+            pass
+
+    threads = [threading.Thread(target=parse, args=(i,), name="lw-parse", daemon=True)
+               for i in range(1, len(paths))]
+    for t in threads:
+        t.start()
+    parse(0)
+    for t in threads:
+        t.join()
+    return layers
+
+
 def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     """An in-memory stage whose root sublayers ``paths`` (strongest first), as a shot does.
 
@@ -320,6 +347,7 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     from lw_usd.errors import FileNotFound
     from lw_usd.usd.stage_io import open_stage
 
+    parsed = _parse_together(paths)     # noqa: F841 - held open for open_stage to find
     opened = []              # kept open until the stage is composed: each file is parsed once
     for p in paths:
         opened.append(open_stage(p))   # one clear error per bad input, naming the file
