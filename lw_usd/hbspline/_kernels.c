@@ -93,6 +93,24 @@ static inline int wrap(Py_ssize_t i, int n)
     return (int)(m < 0 ? m + n : m);
 }
 
+/* One instruction over n floats: o = sa + sb, sa - sb, sa * c, o + sa, o - sa, o + sa * c
+ * or o * c (the ops of stencil.stencil_program; inlined into each caller's clone). */
+static inline void apply_op(int op, float c, const float *sa, const float *sb, float *o,
+                            Py_ssize_t n)
+{
+    switch (op) {
+    case OP_ADD2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] + sb[e]; break;
+    case OP_SUB2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] - sb[e]; break;
+    case OP_MUL1: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] * c; break;
+    case OP_ADD: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] + sa[e]; break;
+    case OP_SUB: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] - sa[e]; break;
+    case OP_MULADD:
+        for (Py_ssize_t e = 0; e < n; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
+        break;
+    default: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] * c; break;
+    }
+}
+
 /* Run program p along a padded axis of vectors: sample j = q * period + r of out (vectors
  * of len floats, stride len) from the padded source vectors src[(q * step + a) * len ...].
  * For period 1 and step 1 every instruction is one contiguous loop over all samples. */
@@ -112,17 +130,7 @@ static void run_program(const Program *p, const float *src, int len, float *out)
                 float *o = out + (Py_ssize_t)r * len + q * stride_o;
                 const float *sa = src + (Py_ssize_t)p->code[3 * ins + 1] * len + q * stride_s;
                 const float *sb = src + (Py_ssize_t)p->code[3 * ins + 2] * len + q * stride_s;
-                switch (op) {
-                case OP_ADD2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] + sb[e]; break;
-                case OP_SUB2: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] - sb[e]; break;
-                case OP_MUL1: for (Py_ssize_t e = 0; e < n; e++) o[e] = sa[e] * c; break;
-                case OP_ADD: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] + sa[e]; break;
-                case OP_SUB: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] - sa[e]; break;
-                case OP_MULADD:
-                    for (Py_ssize_t e = 0; e < n; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
-                    break;
-                default: for (Py_ssize_t e = 0; e < n; e++) o[e] = o[e] * c; break;
-                }
+                apply_op(op, c, sa, sb, o, n);
             }
         }
     }
@@ -173,20 +181,9 @@ static void run_rows(const Program *p, int r, float *const *rows, Py_ssize_t len
     for (int ins = p->starts[r]; ins < p->starts[r + 1]; ins++) {
         const int op = p->code[3 * ins];
         const float c = p->coef[ins];
-        float *o = out;
         const float *sa = op == OP_SCALE ? NULL : rows[p->code[3 * ins + 1]];
         const float *sb = (op == OP_ADD2 || op == OP_SUB2) ? rows[p->code[3 * ins + 2]] : NULL;
-        switch (op) {
-        case OP_ADD2: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] + sb[e]; break;
-        case OP_SUB2: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] - sb[e]; break;
-        case OP_MUL1: for (Py_ssize_t e = 0; e < len; e++) o[e] = sa[e] * c; break;
-        case OP_ADD: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] + sa[e]; break;
-        case OP_SUB: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] - sa[e]; break;
-        case OP_MULADD:
-            for (Py_ssize_t e = 0; e < len; e++) { const float t = sa[e] * c; o[e] = o[e] + t; }
-            break;
-        default: for (Py_ssize_t e = 0; e < len; e++) o[e] = o[e] * c; break;
-        }
+        apply_op(op, c, sa, sb, out, len);
     }
 }
 
