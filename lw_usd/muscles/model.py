@@ -58,11 +58,18 @@ KINDS = ("fan", "sheet", "sphincter", "triangular", "pinned", "floating")
 CONTRACTIONS = ("typeI", "typeII", "typeIII")
 
 
+def coincide(a, b) -> bool:
+    """Whether two finite points are the same: ``np.allclose(a, b, atol=1e-9)``, the same
+    test (``|a - b| <= 1e-9 + 1e-5 |b|`` everywhere) without its overhead (a head reads ~90)."""
+    b = np.asarray(b, dtype=np.float64)
+    return bool((np.abs(np.asarray(a, dtype=np.float64) - b) <= 1e-9 + 1e-5 * np.abs(b)).all())
+
+
 def _vec2(name: str, param: str, value) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (2,):
         raise MuscleError(f'muscle {name!r}: "{param}" must be (u, v), got shape {arr.shape}')
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise MuscleError(f'muscle {name!r}: "{param}" must be finite, got {arr.tolist()}')
     return arr
 
@@ -136,9 +143,9 @@ class Muscle:
             raise MuscleError(f'muscle {n!r}: "foci" must be finite, got {foci.tolist()}')
         object.__setattr__(self, "foci", foci)
         if self.kind == "sphincter":
-            if np.allclose(foci[0], foci[1], atol=1e-9):
+            if coincide(foci[0], foci[1]):
                 raise MuscleError(f'muscle {n!r}: "foci" coincide at {foci[0].tolist()}')
-        elif np.allclose(self.attachment, self.insertion, atol=1e-9):
+        elif coincide(self.attachment, self.insertion):
             raise MuscleError(
                 f'muscle {n!r}: "attachment" and "insertion" coincide at '
                 f"{self.attachment.tolist()}"

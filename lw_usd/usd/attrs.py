@@ -10,6 +10,7 @@ checks serve :func:`lw_usd.usd.read_head` (raise the first) and
 
 from __future__ import annotations
 
+import math
 from collections.abc import Generator
 from dataclasses import dataclass
 
@@ -117,7 +118,7 @@ def read_attr(ctx: Context, prim: Usd.Prim, name: str, *,
         return ctx.at(attr if authored else prim, name)
 
     if isinstance(out, np.ndarray):
-        if out.dtype.kind == "f" and not np.all(np.isfinite(out)):
+        if out.dtype.kind == "f" and not np.isfinite(out).all():
             if expected.isArray:
                 rows = ~np.all(np.isfinite(out.reshape(len(out), -1)), axis=1)
                 r = int(np.flatnonzero(rows)[0])
@@ -130,7 +131,7 @@ def read_attr(ctx: Context, prim: Usd.Prim, name: str, *,
             reason = f" ({length_reason})" if length_reason else ""
             yield WrongLength(f"{place()}: expected {length} entries{reason}, got {len(out)}")
             return None
-    elif isinstance(out, float) and not np.isfinite(out):
+    elif isinstance(out, float) and not math.isfinite(out):
         yield NonFiniteValue(f"{place()}: expected a finite value, got {out}")
         return None
     elif length is not None and isinstance(out, list) and len(out) != length:
@@ -173,6 +174,11 @@ def check_range(ctx: Context, prim: Usd.Prim, name: str, value, *, lo=None, hi=N
     """Yield ``error`` when any of ``value`` is outside ``lo``/``hi`` (open or closed)."""
     if value is None:
         return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):   # most of them
+        v = float(value)
+        if not ((lo is not None and (v <= lo if lo_open else v < lo))
+                or (hi is not None and (v >= hi if hi_open else v > hi))):
+            return value
     arr = np.asarray(value, dtype=np.float64)
     bad = np.zeros(arr.shape, bool)
     if lo is not None:

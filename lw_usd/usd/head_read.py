@@ -22,7 +22,7 @@ from lw_usd.errors import (
 )
 from lw_usd.face.model import Bones, Head, MeshPart
 from lw_usd.hbspline import make_hierarchy
-from lw_usd.muscles.model import make_muscle
+from lw_usd.muscles.model import coincide, make_muscle
 from lw_usd.usd.attrs import (
     Checks,
     Context,
@@ -303,7 +303,7 @@ def _check_muscle(ctx: Context, prim: Usd.Prim, levels: int | None) -> Checks:
     pair = ("foci", r["foci"][0], r["foci"][1]) if kind == "sphincter" and r["foci"] is not None \
         else ("attachment", r["attachment"], r["insertion"]) if kind is not None else None
     if pair is not None and pair[1] is not None and pair[2] is not None and \
-            np.allclose(pair[1], pair[2], atol=1e-9):
+            coincide(pair[1], pair[2]):
         first, rest = ("lw:muscle:foci", "") if pair[0] == "foci" else \
             ("lw:muscle:attachment", ', "lw:muscle:insertion"')
         yield from tally(fail(InconsistentDimensions(

@@ -426,3 +426,19 @@ def test_a_muscle_across_the_periodic_seam_is_the_same_muscle():
                     [0, 0, 1]])
     np.testing.assert_allclose(d_across, np.roll(d_inside, step, axis=0) @ rot.T, atol=1e-9)
     assert np.abs(d_across).max() > 0.1
+
+
+def test_coincide_is_allclose_with_the_muscles_tolerance():
+    """`model.coincide` (used by every muscle read) decides as np.allclose(a, b, atol=1e-9)."""
+    from lw_usd.muscles.model import coincide
+
+    rng = np.random.default_rng(5)
+    cases = [(np.zeros(2), np.zeros(2)), (np.array([1.0, 2.0]), np.array([1.0, 2.0 + 1e-6])),
+             (np.array([0.0, 1e-9]), np.zeros(2)), (np.array([0.0, 2e-9]), np.zeros(2)),
+             (np.array([-0.0, 0.0]), np.array([0.0, -0.0]))]
+    for _ in range(300):
+        a = rng.normal(size=2) * 10.0 ** rng.integers(-9, 3)
+        b = a + rng.normal(size=2) * 10.0 ** rng.integers(-12, 0)
+        cases.append((a, b))
+    for a, b in cases:
+        assert coincide(a, b) == np.allclose(a, b, atol=1e-9), (a, b)

@@ -383,3 +383,20 @@ def test_an_error_names_the_file_of_the_attribute_not_of_an_animation_over(
     with pytest.raises(UsdError, match=match) as info:
         read_head(compose_layers([anim, path]))
     assert str(info.value).startswith(f"@{path}@ <")
+
+
+def test_check_range_decides_scalars_as_arrays():
+    """check_range's shortcut for a plain number gives what its array path gives (bounds
+    open and closed, NaN, ints); booleans keep the array path."""
+    from lw_usd.usd.attrs import Context, check_range
+
+    stage = Usd.Stage.CreateInMemory()
+    prim = stage.DefinePrim("/P")
+    ctx = Context(stage)
+    for value in (0, 1, 2, -1.0, 0.5, 1.0, float("nan"), float("inf"), True):
+        for lo, hi, lo_open, hi_open in ((0.0, 1.0, False, False), (0.0, 1.0, True, True),
+                                         (None, 1.0, False, True), (0.0, None, True, False)):
+            kw = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+            got = list(check_range(ctx, prim, "x", value, **kw))
+            want = list(check_range(ctx, prim, "x", np.asarray([value], np.float64), **kw))
+            assert len(got) == len(want), (value, kw)
