@@ -307,6 +307,21 @@ def _layers_rate(layers: Sequence[Sdf.Layer]) -> float:
                  if layer.HasTimeCodesPerSecond() or layer.HasFramesPerSecond()), 24.0)
 
 
+def _refuse_twice(paths: Sequence[str | os.PathLike]) -> None:
+    """One file given twice (the same path, or another name of it) cannot be sublayered twice
+    in one layer stack: say so, naming it (USD's own error was a traceback)."""
+    from lw_usd.errors import CompositionError
+
+    seen: set[str] = set()
+    for i, p in enumerate(paths):
+        key = os.path.normcase(os.path.realpath(os.fspath(p)))
+        if key in seen:
+            role = ("is the head and also one of the animation layers" if i == len(paths) - 1
+                    else "is given twice as an animation layer")
+            raise CompositionError(f"@{p}@: {role} (a file is sublayered once)")
+        seen.add(key)
+
+
 def _parse_together(paths: Sequence[str | os.PathLike]) -> list:
     """Parse the files of ``paths`` at the same time, one thread each but the first (pxr's
     parser lets go of the GIL: the default head's 2.8 MB ``head.usda`` and a 100 s take,
@@ -347,6 +362,7 @@ def compose_layers(paths: Sequence[str | os.PathLike]) -> Usd.Stage:
     from lw_usd.errors import FileNotFound
     from lw_usd.usd.stage_io import open_stage
 
+    _refuse_twice(paths)
     parsed = _parse_together(paths)     # noqa: F841 - held open for open_stage to find
     opened = []              # kept open until the stage is composed: each file is parsed once
     for p in paths:

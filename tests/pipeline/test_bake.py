@@ -306,6 +306,22 @@ def test_refuses_to_overwrite_an_input(small_shot_inputs, capsys):
     assert head.read_bytes() == before
 
 
+def test_a_file_given_twice_is_one_clear_error(small_shot_inputs, tmp_path, capsys):
+    """The head given again as an animation layer, or one animation layer twice (another name
+    of it too), cannot be sublayered twice: one line naming it, exit 2, nothing written. It
+    was USD's traceback from assigning the sublayers."""
+    head, anim = small_shot_inputs
+    again = tmp_path / "again.usda"
+    again.symlink_to(anim)
+    for inputs, said in (([head, head], "is the head and also"),
+                         ([head, anim, again], "twice as an animation layer")):
+        out = tmp_path / "s.usd"
+        assert main(["bake", *map(str, inputs), "-o", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+        assert not out.exists() and not (tmp_path / "s.chunks").exists()
+
+
 def test_frames_option_and_no_temp_files_left(small_shot_inputs, tmp_path):
     head, anim = small_shot_inputs
     bake_ok(head, anim, tmp_path / "s.usd", "--frames", "2:4", "--chunk", "2")
