@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from lw_usd.errors import MissingPrim, WrongLength
+from lw_usd.errors import MissingPrim, UsdError, WrongLength
 from lw_usd.usd.arrays import to_vt
 from lw_usd.usd.naming import make_prim_name
 from lw_usd.usd.stage_io import (
@@ -443,11 +443,17 @@ def read_point_cache(path: str | os.PathLike, mesh_path: str | None = None) -> d
 
     Raises
     ------
-    MissingPrim (no such mesh), WrongLength (a frame with another number of points; raised
-    when that frame is read)
+    MissingPrim (no such mesh), UsdError (a value clip, a chunk of a baked shot, missing or
+    damaged: its frames would silently read as the rest pose), WrongLength (a frame with
+    another number of points; raised when that frame is read)
     """
+    from lw_usd.usd.shot_io import clip_problems
+
     stage = open_stage(path)
     label = layer_label(stage.GetRootLayer())
+    bad = clip_problems(stage)
+    if bad:
+        raise UsdError(bad[0].message())
     with tf_errors(label):
         prim = None
         if mesh_path is not None:

@@ -265,6 +265,28 @@ def test_solve_with_wrong_topology(files, tmp_path, capsys):
     assert "topology" in capsys.readouterr().err
 
 
+def test_solve_from_a_shot_with_a_chunk_missing_is_refused(files, tmp_path, capsys):
+    """A chunked shot whose chunk file is gone: its frames would read as the rest pose, and
+    the solve made a rig of no motion with a USD warning. Now one line naming the chunk, exit
+    2, no rig; with the chunk back, the solve runs."""
+    d, _ = files
+    shot = tmp_path / "shot.usd"
+    assert lw(["bake", str(d / "head.usda"), str(d / "anim.usda"), "-o", str(shot),
+               "--chunk", "2", "--quiet"]) == 0
+    chunk = sorted((tmp_path / "shot.chunks").glob("chunk_*.usdc"))[0]
+    kept = chunk.read_bytes()
+    chunk.unlink()
+    out = tmp_path / "r.usd"
+    assert lw(["blendshapes", str(d / "head.usda"), "--solve", str(shot), "-o", str(out),
+               "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "value clip" in err and chunk.name in err and "rerun lw bake" in err, err
+    assert len(err.splitlines()) == 1 and not out.exists()
+    chunk.write_bytes(kept)
+    assert lw(["blendshapes", str(d / "head.usda"), "--solve", str(shot), "-o", str(out),
+               "--quiet"]) == 0
+
+
 def test_a_head_given_as_the_animation_is_refused(files, tmp_path, capsys):
     """HEAD and --anim swapped made a rig of a one-frame 'animation' without a word."""
     d, _ = files
