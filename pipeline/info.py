@@ -38,6 +38,10 @@ def format_info(info: dict) -> str:
     if b:
         where = (f"in {b['chunks']} chunk file{'s' * (b['chunks'] != 1)} (value clips)"
                  if b["chunks"] else "in the root layer")
+        bad = b.get("chunksUnreadable", 0)
+        if bad:
+            where += (f", {bad} of them missing or damaged (run lw bake again to recompute "
+                      f"{'them' if bad != 1 else 'it'}; lw validate names them)")
         lines.append(f"baked by lw bake {b['toolVersion'] or '?'}: {b['form'] or '?'} form, "
                      f"{b['frames']} frames {where}")
     elif info.get("generator"):

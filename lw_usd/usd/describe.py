@@ -84,12 +84,16 @@ def _describe_bake(stage: Usd.Stage, data: dict) -> dict | None:
     skin = head.GetChild(SKIN_NAME) if head else None
     points = skin.GetAttribute(UsdGeom.Tokens.points) if skin else None
     clips = Usd.ClipsAPI(head).GetClipAssetPaths() if head else None
+    from lw_usd.usd.shot_io import clip_problems
+
     return {
         "form": data.get("langwidere:form"),
         "toolVersion": data.get(TOOL_VERSION_KEY),
         "key": data.get("langwidere:bakeKey"),
         "frames": points.GetNumTimeSamples() if points else 0,
         "chunks": len(clips) if clips else 0,
+        # chunk files missing or damaged (their frames are not in the shot): lw bake again
+        "chunksUnreadable": len(clip_problems(stage)) if clips else 0,
     }
 
 

@@ -726,6 +726,12 @@ def test_info_says_how_a_shot_was_baked(small_shot_inputs, tmp_path, capsys):
     assert main(["info", str(head)]) == 0
     out = capsys.readouterr().out
     assert "no frame range" in out and "written by lw_usd.usd.write_head" in out
+    assert c["chunksUnreadable"] == 0
+    sorted((tmp_path / "c.chunks").glob("chunk_*.usdc"))[1].unlink()    # a chunk lost
+    assert describe_stage(tmp_path / "c.usd")["bake"]["chunksUnreadable"] == 1
+    assert main(["info", str(tmp_path / "c.usd")]) == 0
+    assert ("3 chunk files (value clips), 1 of them missing or damaged (run lw bake again"
+            in capsys.readouterr().out)
 
 
 def test_a_head_given_as_an_animation_layer_is_refused(small_shot_inputs, tmp_path, capsys):
