@@ -73,9 +73,15 @@ def stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> list[Pat
 
 
 def remove_stale_temporaries(folder: str | os.PathLike, pattern: str = "*") -> None:
-    """Delete :func:`stale_temporaries` (``folder``, ``pattern``)."""
+    """Delete :func:`stale_temporaries` (``folder``, ``pattern``), each as far as it can be:
+    one this user may not remove (another user's, in a shared folder such as /tmp or an
+    output folder) is left, and the others still go; a sweep never fails the work it
+    follows."""
     for left in stale_temporaries(folder, pattern):
-        left.unlink(missing_ok=True)
+        try:
+            left.unlink(missing_ok=True)
+        except OSError:
+            pass
 
 
 def pid_alive(pid: int) -> bool | None:

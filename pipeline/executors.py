@@ -248,16 +248,9 @@ class _JobPost:
         if job is not None:
             from pathlib import Path
 
-            from lw_usd.procs import stale_temporaries, temporary_path
+            from lw_usd.procs import remove_stale_temporaries, temporary_path
 
-            try:
-                for left in stale_temporaries(self.folder, Path(JOB_FILE).stem):
-                    try:
-                        left.unlink(missing_ok=True)
-                    except OSError:   # another user's, in a shared temporary folder
-                        pass
-            except OSError:           # a folder that cannot be listed
-                pass
+            remove_stale_temporaries(self.folder, Path(JOB_FILE).stem)   # of killed bakes
             try:                      # readable by this user alone (a shared /tmp)
                 path = temporary_path(Path(self.folder) / JOB_FILE)
                 fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL

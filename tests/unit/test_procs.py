@@ -57,6 +57,34 @@ def test_temporaries_are_named_by_their_writer_and_swept_when_it_is_gone(tmp_pat
     assert stale_temporaries(tmp_path / "missing") == []
 
 
+def test_a_stale_temporary_that_cannot_be_removed_is_left(tmp_path, monkeypatch):
+    """Sweeping a shared folder: a killed writer's file this user may not remove (another
+    user's) stays, the others go, and the sweep raises nothing (it ran after a bake had
+    written its shot, and an error there failed the finished bake)."""
+    from pathlib import Path
+
+    from lw_usd.procs import remove_stale_temporaries, stale_temporaries
+
+    gone = _gone_pid()
+    theirs = tmp_path / f".shot.{gone}-0a.tmp.usd"
+    ours = [tmp_path / f".chunk_000000_000119.{gone}-0b.tmp.usdc",
+            tmp_path / f".manifest.{gone}-0c.tmp.usda"]
+    for p in (theirs, *ours):
+        p.write_bytes(b"partial")
+    unlink = Path.unlink
+
+    def refuse(self, missing_ok=False):
+        if self == theirs:
+            raise PermissionError(13, "Permission denied", str(self))
+        return unlink(self, missing_ok=missing_ok)
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    remove_stale_temporaries(tmp_path)
+    monkeypatch.undo()
+    assert stale_temporaries(tmp_path) == [theirs]
+    remove_stale_temporaries(tmp_path / "missing")
+
+
 def test_text_is_written_whole_or_not_at_all(tmp_path):
     import pytest
 
