@@ -329,18 +329,16 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
     int nu, nv, nf, f0, f1, npu, npv;
     float k;
     Program prog[4];
-    int have[4] = {0, 0, 0, 0};
     PyObject *result = NULL;
     static const char *names[4] = {"v", "v derivative", "u", "u derivative"};
 
+    memset(prog, 0, sizeof(prog));              /* release() skips what was never taken */
     if (!PyArg_ParseTuple(args, "y*iiiiiiiOOOOfw*OOw*", &bx, &nu, &nv, &npu, &npv, &nf, &f0,
                           &f1, &progs[0], &progs[1], &progs[2], &progs[3], &k, &bp, &nrm_obj,
                           &ext_obj, &bw))
         return NULL;
-    for (int i = 0; i < 4; i++) {
+    for (int i = 0; i < 4; i++)
         if (!parse_program(progs[i], &prog[i], names[i])) goto done;
-        have[i] = 1;
-    }
     const int normals = nrm_obj != Py_None, extents = ext_obj != Py_None;
     if (normals && PyObject_GetBuffer(nrm_obj, &bn, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
         goto done;
@@ -399,7 +397,7 @@ static PyObject *stencil_surface(PyObject *self, PyObject *args)
     result = Py_None;
     Py_INCREF(result);
 done:
-    for (int i = 0; i < 4; i++) if (have[i]) release(&prog[i]);
+    for (int i = 0; i < 4; i++) release(&prog[i]);    /* a failed parse's buffers too */
     if (bx.obj) PyBuffer_Release(&bx);
     if (bp.obj) PyBuffer_Release(&bp);
     if (bn.obj) PyBuffer_Release(&bn);
@@ -465,11 +463,29 @@ done:
     return result;
 }
 
+static PyObject *stencil_window(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *objs[2];
+    Program prog[2];
+    PyObject *result = NULL;
+    memset(prog, 0, sizeof(prog));
+    if (!PyArg_ParseTuple(args, "OO", &objs[0], &objs[1]))
+        return NULL;
+    if (parse_program(objs[0], &prog[0], "u") && parse_program(objs[1], &prog[1], "u derivative"))
+        result = PyLong_FromLong(u_window(&prog[0], &prog[1]));
+    for (int i = 0; i < 2; i++) release(&prog[i]);   /* a failed parse's buffers too */
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"stencil_surface", stencil_surface, METH_VARARGS,
      "stencil_surface(x, nu, nv, npu, npv, nf, f0, f1, v0, v1, u0, u1, k, points, normals, "
      "extent, work)\n"
      "Points, unit normals (or None) and extents (or None) of frames f0..f1-1."},
+    {"stencil_window", stencil_window, METH_VARARGS,
+     "stencil_window(u, u_derivative) -> rows of smoothed net stencil_surface keeps at once\n"
+     "for these u programs (its workspace holds two rings of them)."},
     {"csr_matmul", csr_matmul, METH_VARARGS,
      "csr_matmul(n_row, n_col, n_vecs, indptr, indices, data, x, out)\n"
      "out = m @ x for a CSR matrix (int32 indices, float64), C-contiguous float64 x, out."},

@@ -150,19 +150,6 @@ def kernel_program(st: Stencil, deriv: int) -> tuple:
     return (st.period, st.step, st.pad[0], st.n_s, starts, code, coef)
 
 
-def kernel_window(*programs: tuple) -> int:
-    """Rows of smoothed net the compiled kernel keeps at once for these u programs
-    (:func:`kernel_program`): one more than the farthest row any of their instructions reads
-    (``_kernels.c``'s ``u_window``, which sizes its ring of rows the same way)."""
-    far = 0
-    for prog in programs:
-        ins = np.asarray(prog[5]).reshape(-1, 3)
-        ins = ins[ins[:, 0] != _SCALE]                  # a scale reads no row
-        two = np.isin(ins[:, 0], (_ADD2, _SUB2))        # the ops that read a second row
-        far = max(far, int(ins[:, 1].max(initial=0)), int(ins[two, 2].max(initial=0)))
-    return far + 1
-
-
 def normal_scale(su: np.ndarray, sv: np.ndarray, n: np.ndarray, t: np.ndarray,
                   s: np.ndarray, out: np.ndarray | None = None) -> None:
     """``n = S_u x S_v`` and ``s = 1 / |n|`` from component-major derivatives ``(3, ...)``

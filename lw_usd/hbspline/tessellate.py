@@ -29,7 +29,6 @@ from lw_usd.hbspline.hierarchy import (  # _kernels: or None
 from lw_usd.hbspline.stencil import (
     Stencil,
     kernel_program,
-    kernel_window,
     make_stencil,
     normal_scale,
     run_ops,
@@ -360,7 +359,7 @@ class Tessellation:
         got = self._cache.get(("kprog",))
         if got is None:
             progs = tuple(kernel_program(st, d) for st in (sv, su) for d in (0, 1))
-            got = self._cache[("kprog",)] = (progs, kernel_window(*progs[2:]))
+            got = self._cache[("kprog",)] = (progs, _kernels.stencil_window(*progs[2:]))
         progs, win = got
         work = sized_buffers(self._cache, ("kws", threading.get_ident(), b), lambda: np.empty(
             npv * 3 * b + (2 * win + 6) * row, np.float32))

@@ -136,14 +136,21 @@ def test_stencil_kernel_refuses_what_it_cannot_do():
     other[1] += 1                               # u derivative stepping unlike the u basis
     with pytest.raises(ValueError, match="inconsistent shapes"):
         kernels.stencil_surface(*args, *progs[:3], tuple(other), 1.0, pts, None, None, work)
-    # the workspace the tessellation sizes (a ring of kernel_window rows) is exactly enough
+    # the workspace the tessellation sizes (two rings of stencil_window rows) is exactly enough
     row = tess.shape[1] * 3
-    need = npv * 3 + (2 * stencil.kernel_window(*progs[2:]) + 6) * row
+    need = npv * 3 + (2 * kernels.stencil_window(*progs[2:]) + 6) * row
     kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:need])
     with pytest.raises(ValueError, match="workspace too small"):
         kernels.stencil_surface(*args, *progs, 1.0, pts, None, None, work[:need - 1])
+    with pytest.raises(TypeError):
+        kernels.stencil_window((1, 2), progs[3])
+    broken = list(progs[2])
+    broken[4] = broken[4][:-1]                              # starts one short
+    with pytest.raises(ValueError, match="malformed u program"):
+        kernels.stencil_window(tuple(broken), progs[3])
 
 
+@needs_kernels
 @pytest.mark.parametrize("samples", [1, 3, 4, 8])
 def test_kernel_window_is_one_past_the_farthest_row_read(samples):
     """The ring of smoothed rows the kernel keeps holds every row one output row reads:
@@ -158,7 +165,7 @@ def test_kernel_window_is_one_past_the_farthest_row_read(samples):
                     continue
                 far = max(far, a, b if op in (stencil._ADD2, stencil._SUB2) else 0)
     progs = [stencil.kernel_program(su, d) for d in (0, 1)]
-    assert stencil.kernel_window(*progs) == far + 1
+    assert kernels.stencil_window(*progs) == far + 1
     assert 3 <= far + 1 <= 8                    # a cubic stencil: a few rows, not the net
 
 
