@@ -43,6 +43,8 @@ from pipeline.executors import dask_client, executor, start_forkserver
 __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
 
 DEFAULT_CHUNK = 120
+# ``--workers auto`` starts one process per this much output left to bake (see pool_size)
+AUTO_BYTES_PER_PROCESS = 120 * 2**20
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,8 @@ def _parser():
     p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
                    help=f"frames per chunk file (default {DEFAULT_CHUNK})")
     p.add_argument("--workers", type=_workers, default=1, metavar="N|auto",
-                   help="local worker processes (auto: one per CPU this process may use)")
+                   help="local worker processes (auto: up to one per CPU this process may "
+                   "use, as many as the frames left to bake pay for)")
     p.add_argument("--scheduler", metavar="ADDR", help="run chunks on a Dask cluster "
                    "(needs the 'dask' extra)")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
@@ -87,13 +90,32 @@ def _parser():
     return p
 
 
+class AutoWorkers(int):
+    """``--workers auto``: the CPUs this process may run on, the most processes the bake
+    starts; :func:`pool_size` says how many it does."""
+
+
+def pool_size(workers: int, chunks: int, out_bytes: int) -> int:
+    """How many local processes bake ``chunks`` chunks of ``out_bytes`` bytes, roughly
+    (:func:`_bytes_per_frame`) with ``--workers`` ``workers``: that many, or for ``auto``
+    (:class:`AutoWorkers`) one per :data:`AUTO_BYTES_PER_PROCESS` of output, at most one per
+    CPU and per chunk. A pool process starts baking 0.25-0.5 s after this process (a fork
+    server, imports, the job), and while two processes bake each goes 20-30% slower than one
+    alone, so for the default head (0.44 MB a frame) two processes were 14-22% slower than one
+    on 360-480 frames and faster from 600 (cold ``lw bake``, 2 CPUs, five pairs each)."""
+    if not isinstance(workers, AutoWorkers):
+        return workers
+    return max(1, min(int(workers), chunks, out_bytes // AUTO_BYTES_PER_PROCESS))
+
+
 def _workers(text: str) -> int:
-    """``--workers``: an integer, or ``auto`` for the CPUs this process may run on."""
+    """``--workers``: an integer, or ``auto`` (:class:`AutoWorkers`) for up to the CPUs this
+    process may run on."""
     if text.strip().lower() == "auto":
         try:
-            return max(1, len(os.sched_getaffinity(0)))
+            return AutoWorkers(max(1, len(os.sched_getaffinity(0))))
         except AttributeError:                 # not Linux
-            return max(1, os.cpu_count() or 1)
+            return AutoWorkers(max(1, os.cpu_count() or 1))
     try:
         return int(text)
     except ValueError:
@@ -396,8 +418,6 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
         scale = fps / rng[2]
         rng = (math.ceil(rng[0] * scale - 1e-9), math.floor(rng[1] * scale + 1e-9), fps)
     first, last = _frame_range(args, rng)
-    if args.workers > 1 and not args.scheduler and len(plan_chunks(first, last, args.chunk)) > 1:
-        start_forkserver()            # while this process reads the head and the animation
     if rng and (first < rng[0] or last > rng[1]):      # handles: USD holds the end poses
         sys.stderr.write(f"lw bake: warning: frames {first}..{last} reach past the animation's "
                          f"{rng[0]:g}..{rng[1]:g}; frames outside it hold its first or last "
@@ -405,6 +425,11 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
     from lw_usd.usd import read_head
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
+    n_chunks = len(plan_chunks(first, last, args.chunk))
+    if not args.scheduler and n_chunks > 1 and pool_size(
+            args.workers, n_chunks, (last - first + 1) * _bytes_per_frame(
+                head, args.form, args.samples)) > 1:
+        start_forkserver()            # while this process reads the animation, builds the job
     check_inputs(stage, args.head, args.anims, tool="lw bake", usage="lw bake HEAD [ANIM ...]")
     composed = _Composed(stage, head)
     del stage
@@ -452,7 +477,7 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
                     (first, last), fps, args.form, args.samples, key, os.fspath(chunk_dir))
     n_frames = last - first + 1
     progress = Progress(n_frames, quiet=args.quiet, label="bake ")
-    reused = 0
+    reused, workers = 0, 1
     inline = len(chunks) == 1
     per_frame = _bytes_per_frame(composed.head, args.form, args.samples)
     if inline:
@@ -471,8 +496,8 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
             raise OutputError(f"@{chunk_dir}@: cannot make the folder of {out.name}'s chunks "
                               f"({exc.strerror or exc})") from None
         try:
-            chunk_files, reused = _bake_chunks(args, spec, chunks, chunk_dir, client, composed,
-                                               progress, per_frame)
+            chunk_files, reused, workers = _bake_chunks(args, spec, chunks, chunk_dir, client,
+                                                        composed, progress, per_frame)
         except BaseException:
             if made and not any(chunk_dir.iterdir()):   # a bake that wrote nothing leaves
                 chunk_dir.rmdir()                        # no empty folder behind
@@ -499,15 +524,16 @@ def _bake(args, out: Path, inputs, first: int, last: int, fps: float, client, t0
     dt = time.perf_counter() - t0
     return {"output": os.fspath(out), "frames": n_frames, "first": first, "last": last,
             "fps": fps, "form": args.form, "chunks": len(chunks),
-            "chunks_reused": reused, "seconds": round(dt, 3),
+            "chunks_reused": reused, "workers": workers, "seconds": round(dt, 3),
             "frames_per_second": round(n_frames / dt, 2) if dt > 0 else None}
 
 
 def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed, progress,
                  per_frame: int):
     """Bake the chunks of a chunked shot that are missing or stale (run by the executor of
-    ``args``); returns their files in frame order and how many were reused. ``per_frame``:
-    bytes a frame takes, roughly (:func:`_bytes_per_frame`)."""
+    ``args``); returns their files in frame order, how many were reused and how many local
+    processes baked (None: a Dask cluster did). ``per_frame``: bytes a frame takes, roughly
+    (:func:`_bytes_per_frame`)."""
     from lw_usd.procs import remove_stale_temporaries
     from lw_usd.usd.shot_io import read_chunk_key
 
@@ -520,15 +546,18 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
             progress.update(b - a + 1)
         else:
             todo.append((spec, a, b))
+    todo_frames = sum(b - a + 1 for _, a, b in todo)
     if todo:
-        _warn_if_short_of_space(chunk_dir, sum(b - a + 1 for _, a, b in todo), per_frame)
+        _warn_if_short_of_space(chunk_dir, todo_frames, per_frame)
     make_job = None
     if client is None and todo:       # this process or its pool evaluates: reuse the stage
         def make_job():
             return key, composed.job(spec)
     else:                             # nothing to evaluate here (Dask workers read the
         composed.drop()               # inputs themselves; or every chunk is reused)
-    run = executor(args.workers, len(todo), client, make_job)
+    workers = None if client is not None else pool_size(args.workers, len(todo),
+                                                            todo_frames * per_frame)
+    run = executor(workers or 1, len(todo), client, make_job)
     for path in run(bake_chunk, todo):
         name = Path(path).stem.split("_")
         progress.update(int(name[2]) - int(name[1]) + 1)
@@ -538,7 +567,9 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
         if stale.name not in keep:
             stale.unlink()
     remove_stale_temporaries(chunk_dir)     # chunks, manifest, skin of a killed bake
-    return chunk_files, reused
+    if workers is not None:                 # no more processes than chunks baked
+        workers = min(workers, len(todo)) or 1
+    return chunk_files, reused, workers
 
 
 def main(argv: list[str] | None = None) -> int:

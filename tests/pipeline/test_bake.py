@@ -287,15 +287,22 @@ def test_output_must_be_a_usd_file_and_the_head_a_head(small_shot_inputs, tmp_pa
     assert [p.name for p in tmp_path.iterdir()] == ["dir.usd"]
 
 
-def test_workers_auto_is_one_per_usable_cpu():
+def test_workers_auto_is_up_to_one_per_usable_cpu_as_the_work_pays_for():
     import os
 
     from pipeline import bake
 
     args = bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "auto"])
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    assert args.workers == cpus >= 1
-    assert bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "3"]).workers == 3
+    assert args.workers == cpus >= 1 and isinstance(args.workers, bake.AutoWorkers)
+    three = bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "3"]).workers
+    assert three == 3 and not isinstance(three, bake.AutoWorkers)
+    per = bake.AUTO_BYTES_PER_PROCESS
+    assert bake.pool_size(3, 2, 0) == 3                   # a number asked for is kept
+    auto = bake.AutoWorkers(4)
+    assert [bake.pool_size(auto, 20, n * per) for n in (0, 1, 2, 3, 4, 9)] == [1, 1, 2, 3, 4, 4]
+    assert bake.pool_size(auto, 2, 9 * per) == 2          # one process per chunk at most
+    assert bake.pool_size(bake.AutoWorkers(1), 20, 9 * per) == 1
 
 
 def test_refuses_to_overwrite_an_input(small_shot_inputs, capsys):

@@ -116,6 +116,28 @@ def test_losing_the_dask_scheduler_ends_in_one_line(small_shot_inputs, tmp_path,
     assert not any("Traceback" in line for line in err)
 
 
+def test_workers_auto_starts_the_processes_the_frames_left_pay_for(small_shot_inputs, tmp_path,
+                                                                   monkeypatch):
+    """``--workers auto`` bakes a short shot in this process alone (a pool would start after it
+    had nearly finished); with more output left per process it starts a pool, whose bytes are
+    one process's; the summary says how many processes baked."""
+    from pipeline import bake
+
+    head, anim = small_shot_inputs
+    monkeypatch.setattr(bake, "_workers", lambda text: bake.AutoWorkers(2))  # a 2-CPU machine
+    ran = {}
+    for name in ("short", "long"):
+        if name == "long":
+            monkeypatch.setattr(bake, "AUTO_BYTES_PER_PROCESS", 1)
+        out = tmp_path / name / "shot.usd"
+        out.parent.mkdir()
+        args = bake._parser().parse_args([str(head), str(anim), "-o", str(out), "--chunk", "2",
+                                          "--workers", "auto", "--quiet"])
+        ran[name] = bake.run_bake(args)["workers"]
+    assert ran == {"short": 1, "long": 2}
+    assert tree_bytes(tmp_path / "short") == tree_bytes(tmp_path / "long")
+
+
 def test_workers_share_the_parents_evaluator_and_resume_alike(small_shot_inputs, tmp_path):
     """The pool and this process claim chunks from one counter: a bake stopped with some
     chunks done by either resumes to the same bytes."""
