@@ -350,14 +350,15 @@ def keep_freed_memory() -> bool:
 
 def _glibc(name: str):
     """glibc's function ``name`` (ctypes), or None where there is none (not Linux, or a libc
-    without it: musl has no ``mallopt``)."""
+    without it: musl has no ``mallopt``). Looked up among the symbols this process has
+    loaded (``dlopen(NULL)``: Python's own libc), not by ``ctypes.util.find_library``, which
+    runs ``ldconfig -p`` in a subprocess each time (2 ms, twice a bake)."""
     if not sys.platform.startswith("linux"):
         return None
     import ctypes
-    import ctypes.util
 
     try:
-        return getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
+        return getattr(ctypes.CDLL(None), name)
     except (OSError, AttributeError):
         return None
 

@@ -39,3 +39,17 @@ def test_freed_memory_is_reused_without_page_faults():
     default, kept = _faults("default"), _faults("keep")
     # measured: 9,426 vs 0 minor page faults in the second pass of the churn
     assert kept * 5 < default, (default, kept)
+
+
+def test_glibcs_functions_are_found_among_the_loaded_symbols():
+    """``mallopt`` and ``malloc_trim`` come from the libc this process loaded (no
+    ``ldconfig`` subprocess); a name libc lacks (musl has no ``mallopt``) gives None."""
+    import platform
+
+    from pipeline.common import _glibc, release_freed_memory
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc")
+    assert _glibc("mallopt") is not None and _glibc("malloc_trim") is not None
+    assert _glibc("lw_no_such_function") is None
+    release_freed_memory()                                    # calls malloc_trim(0)
