@@ -16,6 +16,10 @@
  * each (op, a, b) with a and b indexing the padded CV axis at q * step + a (minus pad0, wrapped
  * onto the net). The ops are those of stencil.stencil_program.
  *
+ * csr_matmul is the push-down's sparse product (scipy's sums in scipy's order), and pose_cols
+ * the bones' turns of lw_usd.muscles.pose (numpy's float64 operations in numpy's order), both
+ * in place of whole-array passes.
+ *
  * Licensed under the Apache License, Version 2.0.
  */
 #define PY_SSIZE_T_CLEAN
@@ -463,6 +467,97 @@ done:
     return result;
 }
 
+/* Bone poses (lw_usd.muscles.pose._pose_points): component-major points p[3][nf][n], the
+ * selected columns sel[ns] turned in place, frame by frame, with the same float64 operations
+ * in the same order as the numpy path (_rotate, _turn), which gathers the columns, turns them
+ * in whole-array passes and scatters them back. */
+LW_CLONES
+static void rotate_cols(double *p, Py_ssize_t nf, Py_ssize_t n, const Py_ssize_t *sel,
+                        Py_ssize_t ns, const double *c, const double *s, const double *k)
+{
+    double *x = p, *y = p + nf * n, *z = p + 2 * nf * n;
+    const double k0 = k[0], k1 = k[1], k2 = k[2];
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        double *xf = x + f * n, *yf = y + f * n, *zf = z + f * n;
+        const double *cf = c + f * ns, *sf = s + f * ns;
+        for (Py_ssize_t j = 0; j < ns; j++) {
+            const Py_ssize_t i = sel[j];
+            const double X = xf[i], Y = yf[i], Z = zf[i], C = cf[j], S = sf[j];
+            const double t = ((X * k0 + Y * k1) + Z * k2) * (1.0 - C);
+            xf[i] = (X * C + (k1 * Z - k2 * Y) * S) + t * k0;
+            yf[i] = (Y * C + (k2 * X - k0 * Z) * S) + t * k1;
+            zf[i] = (Z * C + (k0 * Y - k1 * X) * S) + t * k2;
+        }
+    }
+}
+
+LW_CLONES
+static void turn_cols(double *a, double *b, Py_ssize_t nf, Py_ssize_t n, const Py_ssize_t *sel,
+                      Py_ssize_t ns, const double *c, const double *s)
+{
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        double *af = a + f * n, *bf = b + f * n;
+        const double *cf = c + f * ns, *sf = s + f * ns;
+        for (Py_ssize_t j = 0; j < ns; j++) {
+            const Py_ssize_t i = sel[j];
+            const double A = af[i], B = bf[i], C = cf[j], S = sf[j];
+            af[i] = A * C - B * S;
+            bf[i] = B * C + A * S;
+        }
+    }
+}
+
+static int cols_ok(Py_ssize_t nf, Py_ssize_t n, const Py_buffer *bp, const Py_buffer *bs,
+                   const Py_buffer *bc, const Py_buffer *bsn)
+{
+    const Py_ssize_t ns = bs->len / (Py_ssize_t)sizeof(Py_ssize_t);
+    if (nf < 0 || n < 0 || bp->len != (Py_ssize_t)sizeof(double) * 3 * nf * n
+        || bs->len != (Py_ssize_t)sizeof(Py_ssize_t) * ns
+        || bc->len != (Py_ssize_t)sizeof(double) * nf * ns || bsn->len != bc->len)
+        return 0;
+    const Py_ssize_t *sel = (const Py_ssize_t *)bs->buf;
+    for (Py_ssize_t j = 0; j < ns; j++)
+        if (sel[j] < 0 || sel[j] >= n) return 0;
+    return 1;
+}
+
+static PyObject *pose_cols(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer bp = {0}, bs = {0}, bc = {0}, bsn = {0}, bk = {0};
+    Py_ssize_t nf, n;
+    int axis;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "w*nny*y*y*iy*", &bp, &nf, &n, &bs, &bc, &bsn, &axis, &bk))
+        return NULL;
+    if (!cols_ok(nf, n, &bp, &bs, &bc, &bsn) || axis < -1 || axis > 2
+        || (axis == -1 && bk.len != (Py_ssize_t)sizeof(double) * 3)) {
+        PyErr_SetString(PyExc_ValueError, "pose_cols: inconsistent shapes");
+        goto done;
+    }
+    const Py_ssize_t ns = bs.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    double *p = (double *)bp.buf;
+    Py_BEGIN_ALLOW_THREADS
+    if (axis == -1) {
+        rotate_cols(p, nf, n, (const Py_ssize_t *)bs.buf, ns, (const double *)bc.buf,
+                    (const double *)bsn.buf, (const double *)bk.buf);
+    } else {   /* a turn about coordinate axis `axis`: the pair (axis + 1, axis + 2) mod 3 */
+        double *a = p + ((axis + 1) % 3) * nf * n, *b = p + ((axis + 2) % 3) * nf * n;
+        turn_cols(a, b, nf, n, (const Py_ssize_t *)bs.buf, ns, (const double *)bc.buf,
+                  (const double *)bsn.buf);
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&bp);
+    PyBuffer_Release(&bs);
+    PyBuffer_Release(&bc);
+    PyBuffer_Release(&bsn);
+    PyBuffer_Release(&bk);
+    return result;
+}
+
 static PyObject *stencil_window(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -486,6 +581,11 @@ static PyMethodDef methods[] = {
     {"stencil_window", stencil_window, METH_VARARGS,
      "stencil_window(u, u_derivative) -> rows of smoothed net stencil_surface keeps at once\n"
      "for these u programs (its workspace holds two rings of them)."},
+    {"pose_cols", pose_cols, METH_VARARGS,
+     "pose_cols(p, nf, n, sel, cos, sin, axis, k)\n"
+     "Turn the columns sel (intp) of component-major float64 points p (3, nf, n) in place by\n"
+     "the angles whose cos and sin are (nf, len(sel)): about the unit axis k (axis -1,\n"
+     "Rodrigues), or about coordinate axis 0, 1 or 2 (k unused)."},
     {"csr_matmul", csr_matmul, METH_VARARGS,
      "csr_matmul(n_row, n_col, n_vecs, indptr, indices, data, x, out)\n"
      "out = m @ x for a CSR matrix (int32 indices, float64), C-contiguous float64 x, out."},

@@ -31,6 +31,7 @@ import numpy as np
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import LevelOperators, push_down, refine_level
+from lw_usd.hbspline.hierarchy import _kernels  # the compiled kernels, or None (numpy path)
 from lw_usd.muscles.bones import Bones
 
 __all__ = [
@@ -166,7 +167,12 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
     sel = np.flatnonzero(wj)
     if len(sel) and np.any(jaw):
         ang = np.radians(jaw)[:, None] * wj[None, sel]                 # (F, s)
-        p[:, :, sel] = _rotate(bones.jaw_axis, ang, p[:, :, sel])
+        if _kernels is not None:      # in place, the same operations (see _rotate)
+            k = np.asarray(bones.jaw_axis, dtype=np.float64)
+            k = np.ascontiguousarray(k / np.linalg.norm(k))
+            _kernels.pose_cols(p, nf, n, sel, np.cos(ang), np.sin(ang), -1, k)
+        else:
+            p[:, :, sel] = _rotate(bones.jaw_axis, ang, p[:, :, sel])
     p += piv[:, None, None]
     p[2] += float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
     # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot,
@@ -176,13 +182,21 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
     sel = np.flatnonzero(wn)
     if len(sel) and np.any(neck):
         r = np.radians(neck)[:, :, None] * wn[None, None, sel]          # (F, 3, s)
-        q = p[:, :, sel]
-        for c, (a, b) in ((2, (0, 1)), (0, (1, 2)), (1, (2, 0))):     # Rz, Rx, Ry
-            if np.any(neck[:, c]):
+        turns = [(c, a, b) for c, (a, b) in ((2, (0, 1)), (0, (1, 2)), (1, (2, 0)))  # Rz, Rx,
+                 if np.any(neck[:, c])]                                              # Ry
+        if _kernels is not None:      # in place, the same operations (see _turn)
+            for c, _, _ in turns:
+                _kernels.pose_cols(p, nf, n, sel, np.cos(r[:, c]), np.sin(r[:, c]), c, _NO_AXIS)
+        else:
+            q = p[:, :, sel]
+            for c, a, b in turns:
                 _turn(q[a], q[b], r[:, c])
-        p[:, :, sel] = q
+            p[:, :, sel] = q
     p += npiv[:, None, None]
     return p.transpose(1, 2, 0)
+
+
+_NO_AXIS = np.zeros(0)     # pose_cols' axis argument for the turns about coordinate axes
 
 
 def _turn(x: np.ndarray, y: np.ndarray, ang: np.ndarray) -> None:

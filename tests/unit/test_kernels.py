@@ -197,3 +197,41 @@ def test_csr_kernel_gives_scipy_bits():
     with pytest.raises(ValueError, match="inconsistent shapes"):
         kernels.csr_matmul(m.shape[0], m.shape[1] - 1, 4, m.indptr, m.indices, m.data,
                            x[:-1], np.empty((m.shape[0], 4)))
+
+
+@needs_kernels
+def test_pose_kernel_gives_the_numpy_bits(monkeypatch):
+    """The bones' turns done in place by the kernel equal the numpy path's gathered turns bit
+    for bit: jaw about a tilted hinge, all three head turns, one turn idle for a block, zero
+    and partial weights, signed zeros among the points."""
+    from types import SimpleNamespace
+
+    from lw_usd.muscles import pose
+
+    rng = np.random.default_rng(11)
+    n, nf = 400, 12
+    pts = rng.standard_normal((n, 3)) * 5.0
+    pts[:5] = -0.0
+    wj = np.where(rng.random(n) < 0.4, 0.0, rng.random(n))
+    wn = np.where(rng.random(n) < 0.2, 0.0, rng.random(n))
+    wj[:3], wn[:3] = 1.0, 1.0
+    bones = SimpleNamespace(jaw_pivot=(0.0, 1.5, -2.0), jaw_axis=(1.0, 0.1, -0.05),
+                            jaw_forward=0.3, neck_pivot=(0.0, -6.0, -1.0))
+    jaw = rng.uniform(-5.0, 25.0, nf)
+    jaw[2] = 0.0
+    neck = rng.uniform(-20.0, 20.0, (nf, 3))
+    neck[4] = 0.0
+    cases = [(jaw, neck), (jaw, neck * [1.0, 0.0, 1.0]), (np.zeros(nf), neck),
+             (jaw, np.zeros((nf, 3))), (jaw[:1], neck[:1])]
+    for j, k in cases:
+        got = pose._pose_points(bones, pts, wj, wn, j, k)
+        monkeypatch.setattr(pose, "_kernels", None)
+        want = pose._pose_points(bones, pts, wj, wn, j, k)
+        monkeypatch.undo()
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+    p = np.zeros((3, 2, 4))
+    sel = np.array([0, 4])                                       # a column past the end
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        kernels.pose_cols(p, 2, 4, sel, np.ones((2, 2)), np.zeros((2, 2)), 0, np.zeros(0))
+    with pytest.raises(ValueError, match="inconsistent shapes"):        # no axis for Rodrigues
+        kernels.pose_cols(p, 2, 4, sel[:1], np.ones((2, 1)), np.zeros((2, 1)), -1, np.zeros(2))
