@@ -20,6 +20,7 @@ from usd_fixtures import make_small_head  # noqa: E402
 
 from lw_usd.errors import MuscleError  # noqa: E402
 from lw_usd.face.evaluate import make_head_evaluator  # noqa: E402
+from lw_usd.hbspline import tessellate as tessmod  # noqa: E402
 from lw_usd.muscles.contract import (  # noqa: E402
     level_displacements,
     plan_workspace,
@@ -104,7 +105,8 @@ def test_evaluator_pickles_without_its_workspaces(evaluator):
         assert {k[0] for k in copy.rig._cache} <= {"sub"}
         assert {k[0] for k in copy.tessellation._cache} <= {"kprog", "sep"}
         assert {k[0] for k in copy.rig.operators._cache} <= {"grids", "plans", "bone_levels"}
-        assert ("kprog",) in copy.tessellation._cache
+        if tessmod._kernels is not None:       # the compiled kernel's programs travel too
+            assert ("kprog",) in copy.tessellation._cache
         got = copy.evaluate(acts, jaw, neck, gaze)
         assert np.array_equal(got.points, ref.points)
         assert np.array_equal(got.normals, ref.normals)

@@ -21,6 +21,10 @@ needs_kernels = pytest.mark.skipif(kernels is None, reason="compiled kernels not
 def test_kernels_are_built_where_a_compiler_is():
     """`pip install` builds the kernels where it finds a C compiler (the extension is
     optional, so a missing build would otherwise only show as a slower bake)."""
+    from lw_usd import kernels_turned_off
+
+    if kernels_turned_off():
+        pytest.skip("LW_KERNELS=off: the numpy path is used")
     if not sys.platform.startswith("linux") or not any(
             shutil.which(c) for c in ("cc", "gcc", "clang")):
         pytest.skip("no C compiler here: the numpy path is used")
