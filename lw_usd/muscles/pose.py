@@ -167,12 +167,13 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
     sel = np.flatnonzero(wj)
     if len(sel) and np.any(jaw):
         ang = np.radians(jaw)[:, None] * wj[None, sel]                 # (F, s)
-        if _kernels is not None:      # in place, the same operations (see _rotate)
-            k = np.asarray(bones.jaw_axis, dtype=np.float64)
-            k = np.ascontiguousarray(k / np.linalg.norm(k))
-            _kernels.pose_cols(p, nf, n, sel, np.cos(ang), np.sin(ang), -1, k)
+        k = np.asarray(bones.jaw_axis, dtype=np.float64)
+        k = np.ascontiguousarray(k / np.linalg.norm(k))
+        c, s = np.cos(ang), np.sin(ang)
+        if _kernels is not None:      # in place, the same operations as _rotate
+            _kernels.pose_cols(p, nf, n, sel, c, s, -1, k)
         else:
-            p[:, :, sel] = _rotate(bones.jaw_axis, ang, p[:, :, sel])
+            p[:, :, sel] = _rotate(k, c, s, p[:, :, sel])
     p += piv[:, None, None]
     p[2] += float(bones.jaw_forward) * (jaw[:, None] / JAW_FORWARD_REFERENCE_DEG) * wj[None, :]
     # head: per-vertex rotation by neck_weight * (pitch, yaw, roll) about the neck pivot,
@@ -182,15 +183,16 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
     sel = np.flatnonzero(wn)
     if len(sel) and np.any(neck):
         r = np.radians(neck)[:, :, None] * wn[None, None, sel]          # (F, 3, s)
-        turns = [(c, a, b) for c, (a, b) in ((2, (0, 1)), (0, (1, 2)), (1, (2, 0)))  # Rz, Rx,
-                 if np.any(neck[:, c])]                                              # Ry
-        if _kernels is not None:      # in place, the same operations (see _turn)
-            for c, _, _ in turns:
-                _kernels.pose_cols(p, nf, n, sel, np.cos(r[:, c]), np.sin(r[:, c]), c, _NO_AXIS)
+        # Rz, Rx, Ry; the turn about axis ax moves components (ax + 1, ax + 2) mod 3
+        turns = [(ax, np.cos(r[:, ax]), np.sin(r[:, ax])) for ax in (2, 0, 1)
+                 if np.any(neck[:, ax])]
+        if _kernels is not None:      # in place, the same operations as _turn
+            for ax, c, s in turns:
+                _kernels.pose_cols(p, nf, n, sel, c, s, ax, _NO_AXIS)
         else:
             q = p[:, :, sel]
-            for c, a, b in turns:
-                _turn(q[a], q[b], r[:, c])
+            for ax, c, s in turns:
+                _turn(q[(ax + 1) % 3], q[(ax + 2) % 3], c, s)
             p[:, :, sel] = q
     p += npiv[:, None, None]
     return p.transpose(1, 2, 0)
@@ -199,9 +201,9 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
 _NO_AXIS = np.zeros(0)     # pose_cols' axis argument for the turns about coordinate axes
 
 
-def _turn(x: np.ndarray, y: np.ndarray, ang: np.ndarray) -> None:
-    """Turn the pair ``(x, y)`` in place by ``ang`` (right-handed about the third axis)."""
-    c, s = np.cos(ang), np.sin(ang)
+def _turn(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
+    """Turn the pair ``(x, y)`` in place by the angles whose cosines and sines are ``c``,
+    ``s`` (right-handed about the third axis)."""
     xs = x * s
     x *= c
     x -= y * s
@@ -209,12 +211,9 @@ def _turn(x: np.ndarray, y: np.ndarray, ang: np.ndarray) -> None:
     y += xs
 
 
-def _rotate(axis: np.ndarray, ang: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v (3, F, n)`` (component-major) rotated about the unit ``axis`` by
-    ``ang (F, n)`` (Rodrigues)."""
-    k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    c, s = np.cos(ang), np.sin(ang)
+def _rotate(k: np.ndarray, c: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v (3, F, n)`` (component-major) rotated about the unit axis ``k`` by the
+    angles ``(F, n)`` whose cosines and sines are ``c``, ``s`` (Rodrigues)."""
     x, y, z = v
     t = (x * k[0] + y * k[1] + z * k[2]) * (1.0 - c)
     out = np.empty(v.shape)
