@@ -16,7 +16,7 @@ from lw_usd.errors import FaceError
 from lw_usd.face.model import Head
 from lw_usd.hbspline import Tessellation, cage_topology, make_tessellation
 from lw_usd.muscles import make_muscle_rig
-from lw_usd.muscles.pose import head_transform, jaw_transform, pose_eyes
+from lw_usd.muscles.pose import part_transforms
 
 __all__ = ["HeadEvaluator", "make_head_evaluator", "FrameBlock", "FORMS"]
 
@@ -107,19 +107,10 @@ class HeadEvaluator:
 
     def part_transforms(self, jaw: np.ndarray, neck: np.ndarray, gaze: np.ndarray) -> dict:
         """Rigid transforms ``(F, 4, 4)`` of every separate part, by its binding."""
-        bones = self.head.bones
-        out = {}
-        eyes = None
-        for part in self.head.parts:
-            if part.binding == "skull":
-                out[part.name] = head_transform(bones, np.atleast_2d(neck))
-            elif part.binding == "jaw":
-                out[part.name] = jaw_transform(bones, np.atleast_1d(jaw), np.atleast_2d(neck))
-            else:
-                if eyes is None:
-                    eyes = pose_eyes(bones, np.atleast_2d(gaze), np.atleast_2d(neck))
-                out[part.name] = eyes[:, 0 if part.binding == "eye_L" else 1]
-        return out
+        skull, lower, eyes = part_transforms(self.head.bones, np.atleast_1d(jaw),
+                                             np.atleast_2d(neck), np.atleast_2d(gaze))
+        by_binding = {"skull": skull, "jaw": lower, "eye_L": eyes[:, 0], "eye_R": eyes[:, 1]}
+        return {part.name: by_binding[part.binding] for part in self.head.parts}
 
     def cage_topology(self) -> dict[str, np.ndarray]:
         """Topology of the finest net as a Catmull–Clark cage, with its node parameters and

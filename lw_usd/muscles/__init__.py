@@ -13,6 +13,7 @@ from lw_usd.muscles.pose import (
     bone_hook,
     head_transform,
     jaw_transform,
+    part_transforms,
     pose_base_points,
     pose_eyes,
 )
@@ -36,6 +37,7 @@ __all__ = [
     "make_field",
     "make_muscle",
     "make_muscle_rig",
+    "part_transforms",
     "pose_base_points",
     "pose_eyes",
     "thickening",

@@ -27,6 +27,8 @@ levels ``1 .. BONE_LEVEL``, and :func:`bone_hook` adds it in :func:`lw_usd.hbspl
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from lw_usd.errors import MuscleError
@@ -46,6 +48,7 @@ __all__ = [
     "pose_eyes",
     "jaw_transform",
     "head_transform",
+    "part_transforms",
 ]
 
 #: the jaw opening (degrees) at which the forward translation equals ``Bones.jaw_forward``
@@ -81,11 +84,24 @@ def _frames(values, width: int | None, what: str) -> tuple[np.ndarray, bool]:
 
 def axis_angle_matrices(axis: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` about a unit ``axis (3,)`` by ``angle_rad (...)``."""
+    kx, kxkx = _cross_matrices(tuple(np.asarray(axis, dtype=np.float64).reshape(3).tolist()))
+    a = np.asarray(angle_rad, dtype=np.float64)[..., None, None]
+    return _EYE3 + np.sin(a) * kx + (1.0 - np.cos(a)) * kxkx
+
+
+_EYE3 = np.eye(3)
+
+
+@functools.lru_cache(maxsize=64)
+def _cross_matrices(axis: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The cross-product matrix of the unit ``axis`` and its square (axes are few: a rig's
+    jaw hinge and the coordinate axes; computed once each, the same values every time)."""
     k = np.asarray(axis, dtype=np.float64)
     k = k / np.linalg.norm(k)
-    a = np.asarray(angle_rad, dtype=np.float64)[..., None, None]
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(a) * kx + (1.0 - np.cos(a)) * (kx @ kx)
+    kxkx = kx @ kx
+    kx.flags.writeable = kxkx.flags.writeable = False
+    return kx, kxkx
 
 
 def euler_matrices(pitch_yaw_roll_deg: np.ndarray) -> np.ndarray:
@@ -332,15 +348,20 @@ def jaw_transform(bones: Bones, jaw_deg=0.0, neck_deg=None) -> np.ndarray:
     part bound to the jaw needs.
     """
     jaw, jb = _frames(jaw_deg, None, "jaw")
-    rot = axis_angle_matrices(bones.jaw_axis, np.radians(jaw))
-    shift = float(bones.jaw_forward) * (jaw / JAW_FORWARD_REFERENCE_DEG)[:, None] * _FORWARD
-    t = _rigid(rot, np.asarray(bones.jaw_pivot, dtype=np.float64), shift)
+    t = _jaw_rigid(bones, jaw)
     if neck_deg is not None:
         h = head_transform(bones, neck_deg)
         hb = h.ndim == 3
         t = (h if hb else h[None]) @ t
         jb = jb or hb
     return t if jb else t[0]
+
+
+def _jaw_rigid(bones: Bones, jaw: np.ndarray) -> np.ndarray:
+    """``(F, 4, 4)``: the jaw's turn about its hinge and its forward slide, ``jaw (F,)``."""
+    rot = axis_angle_matrices(bones.jaw_axis, np.radians(jaw))
+    shift = float(bones.jaw_forward) * (jaw / JAW_FORWARD_REFERENCE_DEG)[:, None] * _FORWARD
+    return _rigid(rot, np.asarray(bones.jaw_pivot, dtype=np.float64), shift)
 
 
 def head_transform(bones: Bones, neck_deg=None) -> np.ndarray:
@@ -365,7 +386,13 @@ def pose_eyes(bones: Bones, gaze_deg=None, neck_deg=None) -> np.ndarray:
     gaze, gb = _frames(gaze_deg, 2, "gaze")
     h = head_transform(bones, neck_deg)
     hb = h.ndim == 3
-    h = h if hb else h[None]
+    t = _eyes_on(bones, gaze, h if hb else h[None])
+    return t if (gb or hb) else t[0]
+
+
+def _eyes_on(bones: Bones, gaze: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``(F, 2, 4, 4)``: the eyes turned by ``gaze (Fg, 2)`` degrees about their centres,
+    then by the head transforms ``h (Fh, 4, 4)`` (one of the two counts 1 or both F)."""
     nf = max(len(gaze), len(h))
     if len(gaze) not in (1, nf) or len(h) not in (1, nf):
         raise MuscleError(f'"gaze" and "neck" disagree in frames: {len(gaze)} vs {len(h)}')
@@ -375,5 +402,24 @@ def pose_eyes(bones: Bones, gaze_deg=None, neck_deg=None) -> np.ndarray:
     centres = np.asarray(bones.eye_centers, dtype=np.float64).reshape(2, 3)
     eye = _rigid(rot[:, None], centres[None])                           # (Fg, 2, 4, 4)
     t = h[:, None] @ eye
-    t = np.broadcast_to(t, (nf, 2, 4, 4)).copy()
-    return t if (gb or hb) else t[0]
+    return np.broadcast_to(t, (nf, 2, 4, 4)).copy()
+
+
+def part_transforms(bones: Bones, jaw: np.ndarray, neck: np.ndarray,
+                    gaze: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rigid transforms of a batch of frames, the head's computed once: ``(skull (F, 4,
+    4), jaw (F, 4, 4), eyes (F, 2, 4, 4))`` for ``jaw (F,)``, ``neck (F, 3)`` and ``gaze
+    (F, 2)`` degrees (or one frame of any of them); the values of :func:`head_transform`,
+    :func:`jaw_transform` (with the neck) and :func:`pose_eyes`, as read-only arrays."""
+    jaw_a, _ = _frames(jaw, None, "jaw")
+    neck_a, _ = _frames(neck, 3, "neck")
+    gaze_a, _ = _frames(gaze, 2, "gaze")
+    nf = max(len(jaw_a), len(neck_a), len(gaze_a))
+    if any(n not in (1, nf) for n in (len(jaw_a), len(neck_a), len(gaze_a))):
+        raise MuscleError(f'"jaw", "neck" and "gaze" disagree in frames: {len(jaw_a)}, '
+                          f"{len(neck_a)} and {len(gaze_a)}")
+    h = _rigid(euler_matrices(neck_a), np.asarray(bones.neck_pivot, dtype=np.float64))
+    lower = h @ _jaw_rigid(bones, jaw_a)
+    eyes = _eyes_on(bones, gaze_a, h)
+    return (np.broadcast_to(h, (nf, 4, 4)), np.broadcast_to(lower, (nf, 4, 4)),
+            np.broadcast_to(eyes, (nf, 2, 4, 4)))

@@ -14,6 +14,7 @@ from lw_usd.muscles import (
     jaw_transform,
     make_muscle,
     make_muscle_rig,
+    part_transforms,
     pose_base_points,
     pose_eyes,
 )
@@ -105,6 +106,28 @@ def test_eyes_rotate_about_their_centres_then_follow_the_head():
     np.testing.assert_allclose(apply(tb[1, 0], b.eye_centers[0]), apply(h, b.eye_centers[0]),
                                atol=1e-12)
     assert apply(tb[0, 1], b.eye_centers[1] + [0, 0, 1])[1] < b.eye_centers[1][1]  # pitch down
+
+
+def test_part_transforms_are_the_three_transforms_with_one_head_turn():
+    """The batch's skull, jaw and eye transforms (the bake's path) carry the bits of
+    head_transform, jaw_transform (with the neck) and pose_eyes; one frame of any input
+    stands for every frame; frame counts that disagree are an error."""
+    b = bones_for(torus_base())
+    rng = np.random.default_rng(7)
+    jaw = rng.uniform(-5.0, 25.0, 6)
+    neck = rng.uniform(-20.0, 20.0, (6, 3))
+    gaze = rng.uniform(-30.0, 30.0, (6, 2))
+    skull, lower, eyes = part_transforms(b, jaw, neck, gaze)
+    assert skull.shape == lower.shape == (6, 4, 4) and eyes.shape == (6, 2, 4, 4)
+    assert np.array_equal(skull, head_transform(b, neck))
+    assert np.array_equal(lower, jaw_transform(b, jaw, neck))
+    assert np.array_equal(eyes, pose_eyes(b, gaze, neck))
+    skull1, lower1, eyes1 = part_transforms(b, jaw, neck[:1], gaze[:1])
+    assert np.array_equal(skull1, np.broadcast_to(head_transform(b, neck[0]), (6, 4, 4)))
+    assert np.array_equal(lower1, jaw_transform(b, jaw, neck[:1]))
+    assert np.array_equal(eyes1, np.broadcast_to(pose_eyes(b, gaze[0], neck[0]), (6, 2, 4, 4)))
+    with pytest.raises(MuscleError, match="disagree in frames: 6, 2 and 6"):
+        part_transforms(b, jaw, neck[:2], gaze)
 
 
 def test_bad_pose_input():
