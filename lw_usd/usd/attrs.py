@@ -101,6 +101,8 @@ def read_attr(ctx: Context, prim: Usd.Prim, name: str, *,
                                    f"{_describe(expected)} value, got none")
             return None
     else:
+        # the authored spec's type: GetTypeName gives a schema attribute's declared type
+        # whatever was authored (tried: the wrong-type checks then passed bad heads)
         stack = attr.GetPropertyStack(ctx.time)
         got = stack[0].typeName if stack else attr.GetTypeName()
         if got.type != expected.type:
