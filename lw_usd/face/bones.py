@@ -26,7 +26,7 @@ from lw_usd.face import shape
 from lw_usd.face.model import Head
 from lw_usd.hbspline import LevelOperators, make_operators, push_down
 from lw_usd.muscles.bones import Bones
-from lw_usd.muscles.pose import bone_hook, head_transform, jaw_transform, pose_eyes
+from lw_usd.muscles.pose import bone_hook, part_transforms
 from lw_usd.muscles.pose import pose_base_points as _pose_base_points
 
 __all__ = [
@@ -146,17 +146,9 @@ def pose_parts(head: Head, jaw=0.0, neck=None, gaze=None) -> Mapping[str, np.nda
     -------
     dict part name -> (4, 4) or (F, 4, 4) float64
     """
-    skull = head_transform(head.bones, neck)
-    lower = jaw_transform(head.bones, jaw, neck)
-    eyes = pose_eyes(head.bones, gaze, neck)
-    by_binding = {"skull": skull, "jaw": lower, "eye_L": eyes[..., 0, :, :],
-                  "eye_R": eyes[..., 1, :, :]}
-    frames = max(np.ndim(x) - 2 for x in by_binding.values())
-    out = {}
-    for part in head.parts:
-        t = by_binding[part.binding]
-        if frames and t.ndim == 2:
-            n = max(len(x) for x in by_binding.values() if x.ndim == 3)
-            t = np.broadcast_to(t, (n, 4, 4)).copy()
-        out[part.name] = t
-    return out
+    skull, lower, eyes = part_transforms(head.bones, jaw, neck, gaze)   # the head turned once
+    by_binding = {"skull": skull, "jaw": lower, "eye_L": eyes[:, 0], "eye_R": eyes[:, 1]}
+    batched = np.ndim(jaw) == 1 or np.ndim(neck) == 2 or np.ndim(gaze) == 2
+    return {part.name: np.array(by_binding[part.binding] if batched
+                                else by_binding[part.binding][0])
+            for part in head.parts}

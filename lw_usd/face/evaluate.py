@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lw_usd.errors import FaceError
+from lw_usd.face.bones import pose_parts
 from lw_usd.face.model import Head
 from lw_usd.hbspline import Tessellation, cage_topology, make_tessellation
 from lw_usd.muscles import make_muscle_rig
-from lw_usd.muscles.pose import part_transforms
 
 __all__ = ["HeadEvaluator", "make_head_evaluator", "FrameBlock", "FORMS"]
 
@@ -107,10 +107,8 @@ class HeadEvaluator:
 
     def part_transforms(self, jaw: np.ndarray, neck: np.ndarray, gaze: np.ndarray) -> dict:
         """Rigid transforms ``(F, 4, 4)`` of every separate part, by its binding."""
-        skull, lower, eyes = part_transforms(self.head.bones, np.atleast_1d(jaw),
-                                             np.atleast_2d(neck), np.atleast_2d(gaze))
-        by_binding = {"skull": skull, "jaw": lower, "eye_L": eyes[:, 0], "eye_R": eyes[:, 1]}
-        return {part.name: by_binding[part.binding] for part in self.head.parts}
+        return pose_parts(self.head, np.atleast_1d(jaw), np.atleast_2d(neck),
+                          np.atleast_2d(gaze))
 
     def cage_topology(self) -> dict[str, np.ndarray]:
         """Topology of the finest net as a Catmull–Clark cage, with its node parameters and

@@ -367,8 +367,13 @@ def _jaw_rigid(bones: Bones, jaw: np.ndarray) -> np.ndarray:
 def head_transform(bones: Bones, neck_deg=None) -> np.ndarray:
     """Rigid 4x4 of the skull (weight 1) about the neck pivot, ``(4, 4)`` or ``(F, 4, 4)``."""
     neck, nb = _frames(neck_deg, 3, "neck")
-    t = _rigid(euler_matrices(neck), np.asarray(bones.neck_pivot, dtype=np.float64))
+    t = _head_rigid(bones, neck)
     return t if nb else t[0]
+
+
+def _head_rigid(bones: Bones, neck: np.ndarray) -> np.ndarray:
+    """``(F, 4, 4)``: the skull's turn about the neck pivot, ``neck (F, 3)`` degrees."""
+    return _rigid(euler_matrices(neck), np.asarray(bones.neck_pivot, dtype=np.float64))
 
 
 def pose_eyes(bones: Bones, gaze_deg=None, neck_deg=None) -> np.ndarray:
@@ -418,7 +423,7 @@ def part_transforms(bones: Bones, jaw: np.ndarray, neck: np.ndarray,
     if any(n not in (1, nf) for n in (len(jaw_a), len(neck_a), len(gaze_a))):
         raise MuscleError(f'"jaw", "neck" and "gaze" disagree in frames: {len(jaw_a)}, '
                           f"{len(neck_a)} and {len(gaze_a)}")
-    h = _rigid(euler_matrices(neck_a), np.asarray(bones.neck_pivot, dtype=np.float64))
+    h = _head_rigid(bones, neck_a)
     lower = h @ _jaw_rigid(bones, jaw_a)
     eyes = _eyes_on(bones, gaze_a, h)
     return (np.broadcast_to(h, (nf, 4, 4)), np.broadcast_to(lower, (nf, 4, 4)),
