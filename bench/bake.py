@@ -14,7 +14,9 @@ over the 2-worker bake after it. Also the evaluation alone (``eval_ms_per_frame`
 floor's arrays, no USD), the CPU time of this process for the 240-frame bake and the floor
 (``*_cpu_*``: less disturbed by other work on a shared machine than wall time) and the 1-minute
 load average at the start. Every other figure is the best of ``--repeat`` runs (default 2),
-interleaved, each on fresh files deleted after it. Last line: one JSON object.
+interleaved, each on fresh files deleted after it, after an unmeasured 2,400-frame bake and
+floor that touch the memory the runs write (``warmup_2400_s``: that bake's time). Last line: one
+JSON object.
 
     python bench/bake.py [--json-out bench/results/bake.json] [--memory] [--repeat N] [--dir D]
 """
@@ -143,6 +145,16 @@ def main(argv=None) -> int:
         _, anim100 = _inputs(folder, 100.0, head_file=name)         # 2401 frames
         _bake(head, anim10, folder / "warm.usd", "--frames", "0:23")       # imports, caches
         _remove(folder / "warm.usd")
+        # the memory the measured runs write, touched once before they run: on a VM whose
+        # host backs guest memory lazily and takes back what the guest frees (this one's
+        # free page reporting), writing a page that was not written lately costs ~18 us, so
+        # whichever run came first paid for 1 GB of it (docs/design.md, "Fresh memory")
+        warm_2400 = _bake(head, anim100, folder / "warm.usd", "--frames", "0:2399",
+                          "--workers", "1")
+        _remove(folder / "warm.usd")
+        _floor(head, anim10, folder, 0, 239)
+        _EVAL.clear()
+        _FLOOR_CPU.clear()
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
         # each figure is the best of --repeat runs, interleaved (bake, floor, bake, floor, ...),
         # every run writing fresh files that are deleted after it (resume would reuse them)
@@ -193,6 +205,9 @@ def main(argv=None) -> int:
             "floor_cpu_ms_per_frame": round(min(_FLOOR_CPU) / 240 * 1e3, 3),
             "ratio_cpu": round(min(cpu240) / min(_FLOOR_CPU), 3),
             "repeat": args.repeat,
+            # the unmeasured 2,400-frame bake that touched the memory first (against
+            # frames_2400_s: what fresh memory costs on this machine)
+            "warmup_2400_s": round(warm_2400, 3),
             "folder": tempfile.gettempdir() if args.dir is None else args.dir,
             "head_format": args.head_format,
             "loadavg_1min_at_start": None if load is None else round(load, 2),
