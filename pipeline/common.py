@@ -363,18 +363,34 @@ def _glibc(name: str):
         return None
 
 
-def release_freed_memory() -> None:
+def release_freed_memory() -> bool:
     """Hand the free pages inside the heap back to the kernel (glibc's ``malloc_trim``; a
-    no-op elsewhere). Called once the inputs' composed stage is dropped: parsing a long take's
-    layer leaves tens of MB free in holes among live allocations that the bake's arrays do not
-    fit in, which :func:`keep_freed_memory` would otherwise keep resident for the whole bake
-    (10,000 frames: peak 5 MB lower)."""
-    trim = _glibc("malloc_trim")
-    if trim is not None:
-        import ctypes
+    no-op elsewhere), the first time in a process; True if it trimmed. Called once the
+    inputs' composed stage is dropped: parsing a long take's layer leaves tens of MB free in
+    holes among live allocations that the bake's arrays do not fit in, which
+    :func:`keep_freed_memory` would otherwise keep resident for the whole bake (10,000
+    frames: peak 5 MB lower).
 
-        trim.argtypes = (ctypes.c_size_t,)
-        trim(0)
+    Later calls (a session baking shot after shot in one process) do nothing: by then the
+    free heap is mostly what the previous bake freed, which :func:`keep_freed_memory` keeps
+    for the next one. Trimming it gave ~40 MB of it back to the kernel only for the next
+    bake to fault it in again: repeated 240-frame bakes of the default head took 15k page
+    faults and 10 ms of trimming each, and were 13% slower (paired median of ten) than with
+    no trim, which faulted 228 pages (docs/design.md)."""
+    if _TRIMMED:
+        return False
+    _TRIMMED.append(True)
+    trim = _glibc("malloc_trim")
+    if trim is None:
+        return False
+    import ctypes
+
+    trim.argtypes = (ctypes.c_size_t,)
+    trim(0)
+    return True
+
+
+_TRIMMED: list = []         # whether this process has trimmed its heap
 
 
 _CACHE_OFF = ("", "0", "off", "no", "none", "false")

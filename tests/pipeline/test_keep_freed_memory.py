@@ -53,3 +53,17 @@ def test_glibcs_functions_are_found_among_the_loaded_symbols():
     assert _glibc("mallopt") is not None and _glibc("malloc_trim") is not None
     assert _glibc("lw_no_such_function") is None
     release_freed_memory()                                    # calls malloc_trim(0)
+
+
+def test_the_heap_is_trimmed_once_a_process():
+    """The first bake of a process gives back what parsing its inputs left free; a later one
+    finds the previous bake's memory there, kept for it (``keep_freed_memory``)."""
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc")
+    code = ("from pipeline.common import release_freed_memory as r; "
+            "print(r(), r(), r())")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    assert out.split() == ["True", "False", "False"]
