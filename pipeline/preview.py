@@ -143,12 +143,14 @@ def _counted(images, progress):
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
-    from lw_usd.render import contact_sheet, write_image
+    from lw_usd.render import IMAGE_FORMATS, contact_sheet, write_image
     from lw_usd.usd import open_stage
 
     size = _size(args.size)
     per_frame = "#" in args.output
-    out = check_output(args.output.replace("#", "0"), [args.shot]) if not per_frame else None
+    # the image's extension, checked before any frame is rendered
+    out = check_output(args.output, [args.shot], suffixes=tuple(IMAGE_FORMATS))
+    out = None if per_frame else out
     stage = open_stage(args.shot)
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if not stage.HasAuthoredTimeCodeRange():

@@ -83,3 +83,24 @@ def test_preview_refuses_frames_outside_the_shot(small_shot_inputs, tmp_path, ca
                  "--frames", "0:4", "--size", "8192x8192"]) == 2   # 5 x 64 MP held at once
     assert "make a 320-megapixel sheet; expected at most 256" in capsys.readouterr().err
     assert not (tmp_path / "p.png").exists()
+
+
+def test_preview_refuses_an_image_type_it_cannot_write_before_rendering(small_shot_inputs,
+                                                                        tmp_path, capsys,
+                                                                        monkeypatch):
+    """A .jpg (or a per-frame pattern ending in .tif) is refused at once: before, the frames
+    were rendered and then the write said the extension was unknown."""
+    from pipeline import preview
+
+    head, anim = small_shot_inputs
+    bake_ok(head, anim, tmp_path / "s.usd", "--frames", "0:4")
+
+    def no_render(*a, **k):
+        raise AssertionError("rendered before the output was checked")
+
+    monkeypatch.setattr(preview, "_images", no_render)
+    for out in ("p.jpg", "p.####.tif"):
+        assert main(["preview", str(tmp_path / "s.usd"), "-o", str(tmp_path / out)]) == 2
+        err = capsys.readouterr().err
+        assert f"@{tmp_path / out}@: expected a file name ending in .png, .exr" in err, err
+    assert not list(tmp_path.glob("p.*"))                  # nothing written
