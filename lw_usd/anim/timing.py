@@ -360,9 +360,11 @@ def read_textgrid(path: str | Path, *, tier: str | None = None) -> PhoneTimeline
     unknown = sorted({lab for lab in tl.labels if lab != "sil" and lab not in ARPABET})
     if unknown and (tier is None or "phon" in name.lower()):
         n = sum(lab in unknown for lab in tl.labels)
-        warnings.warn(f"@{path}@: tier {name!r}: {n} intervals with unknown phone labels "
-                      f"{unknown[:6]}{' ...' if len(unknown) > 6 else ''} kept as written "
-                      f"(they map to 'sil')", AnimationWarning, stacklevel=2)
+        what, it = (("interval has an unknown phone label", "it maps") if n == 1 else
+                    ("intervals have unknown phone labels", "they map"))
+        warnings.warn(f"@{path}@: tier {name!r}: {n} {what} "
+                      f"{unknown[:6]}{' ...' if len(unknown) > 6 else ''}, kept as written "
+                      f"({it} to 'sil')", AnimationWarning, stacklevel=2)
     return tl
 
 
