@@ -46,6 +46,9 @@ PathOrStage = str | os.PathLike | Usd.Stage
 
 _TF_ERROR = re.compile(
     r"Error in '[^']*' at line \d+ in file [^\n]+? : '(.*?)'\s*(?=Error in '|\Z)", re.DOTALL)
+# pxr's versioned C++ namespace, which its parser names in its errors
+# ("pxrInternal_v0_26_11__pxrReserved__::Sdf_TextFileFormatParser::ListValueClose")
+_PXR_NAMESPACE = re.compile(r"\bpxrInternal_v\w*?__pxrReserved__::")
 
 
 def where(file: str, prim: Sdf.Path | str | None = None, attr: str | None = None) -> str:
@@ -81,12 +84,13 @@ def file_label(stage: Usd.Stage, obj: Usd.Object | None = None) -> str:
 
 
 def tf_message(exc: Tf.ErrorException, most: int = 3) -> str:
-    """The USD error text of a ``Tf.ErrorException`` without the C++ function and line: each
-    distinct message once, the first ``most`` of them (a failing write repeats one message
-    for every array it could not write)."""
-    found = [" ".join(m.group(1).split()) for m in _TF_ERROR.finditer(str(exc))]
+    """The USD error text of a ``Tf.ErrorException`` without the C++ function and line, nor
+    pxr's versioned C++ namespace: each distinct message once, the first ``most`` of them (a
+    failing write repeats one message for every array it could not write)."""
+    plain = _PXR_NAMESPACE.sub("", str(exc))
+    found = [" ".join(m.group(1).split()) for m in _TF_ERROR.finditer(plain)]
     if not found:
-        return " ".join(str(exc).split())
+        return " ".join(plain.split())
     distinct = list(dict.fromkeys(found))
     text = "; ".join(distinct[:most])
     if len(distinct) > most:

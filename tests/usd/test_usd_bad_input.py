@@ -219,6 +219,9 @@ FILE_CASES = [
      "a folder is not a layer"),
     ("garbage", lambda d: _write(d / "x.usda", "hello {"), NotUsdFile,
      r"@.*x\.usda@: .*is not a valid usda layer", "not USD"),
+    ("syntax", lambda d: _write(d / "x.usda", '#usda 1.0\ndef Mesh "M" {\n  int[] a = [1, 2\n'
+                                              '}\n'), NotUsdFile,
+     r"@.*x\.usda@: .*x\.usda:4:1: parse error matching (?!.*pxrInternal)", "a syntax error"),
     ("extension", lambda d: _write(d / "x.txt", "#usda 1.0\n"), NotUsdFile,
      r"Cannot determine file format", "unknown format"),
     ("sublayer", lambda d: _write(d / "x.usda", '#usda 1.0\n(\n subLayers = [@gone.usda@]\n)\n'),
