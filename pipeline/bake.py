@@ -45,6 +45,11 @@ __all__ = ["main", "BakeSpec", "plan_chunks", "bake_chunk", "run_bake"]
 DEFAULT_CHUNK = 120
 # ``--workers auto`` starts one process per this much output left to bake (see pool_size)
 AUTO_BYTES_PER_PROCESS = 120 * 2**20
+# what a baking process holds, roughly: this, plus PROCESS_BYTES_PER_CHUNK_BYTE times the
+# bytes of its chunk (the default head, 120-frame chunks: peak 272 MB measured, 335 MiB
+# estimated; see process_bytes)
+PROCESS_BASE_BYTES = 256 * 2**20
+PROCESS_BYTES_PER_CHUNK_BYTE = 1.5
 
 
 @dataclass(frozen=True)
@@ -79,7 +84,8 @@ def _parser():
                    help=f"frames per chunk file (default {DEFAULT_CHUNK})")
     p.add_argument("--workers", type=_workers, default=1, metavar="N|auto",
                    help="local worker processes (auto: up to one per CPU this process may "
-                   "use, as many as the frames left to bake pay for)")
+                   "use, under any container CPU quota, as many as the frames left to bake "
+                   "pay for and the memory left holds)")
     p.add_argument("--scheduler", metavar="ADDR", help="run chunks on a Dask cluster "
                    "(needs the 'dask' extra)")
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
@@ -95,27 +101,58 @@ class AutoWorkers(int):
     starts; :func:`pool_size` says how many it does."""
 
 
-def pool_size(workers: int, chunks: int, out_bytes: int) -> int:
+def pool_size(workers: int, chunks: int, out_bytes: int, process: int = 0,
+              memory: int | None = None) -> int:
     """How many local processes bake ``chunks`` chunks of ``out_bytes`` bytes, roughly
     (:func:`_bytes_per_frame`) with ``--workers`` ``workers``: that many, or for ``auto``
     (:class:`AutoWorkers`) one per :data:`AUTO_BYTES_PER_PROCESS` of output, at most one per
-    CPU and per chunk. A pool process starts baking 0.25-0.5 s after this process (a fork
-    server, imports, the job), and while two processes bake each goes 20-30% slower than one
-    alone, so for the default head (0.44 MB a frame) two processes were 14-22% slower than one
-    on 360-480 frames and faster from 600 (cold ``lw bake``, 2 CPUs, five pairs each)."""
+    CPU and per chunk, and, given the ``memory`` left to this process
+    (:func:`~pipeline.machine.available_memory`) and what a process holds (``process``,
+    :func:`process_bytes`), no more than fit in it. A pool process starts baking 0.25-0.5 s
+    after this process (a fork server, imports, the job), and while two processes bake each
+    goes 20-30% slower than one alone, so for the default head (0.44 MB a frame) two processes
+    were 14-22% slower than one on 360-480 frames and faster from 600 (cold ``lw bake``, 2
+    CPUs, five pairs each)."""
     if not isinstance(workers, AutoWorkers):
         return workers
-    return max(1, min(int(workers), chunks, out_bytes // AUTO_BYTES_PER_PROCESS))
+    n = min(int(workers), chunks, out_bytes // AUTO_BYTES_PER_PROCESS)
+    if memory is not None and process > 0:
+        n = min(n, memory // process)
+    return max(1, n)
+
+
+def process_bytes(chunk: int, per_frame: int) -> int:
+    """What one process baking chunks of ``chunk`` frames of ``per_frame`` bytes holds at its
+    peak, roughly: the interpreter, pxr, numpy and the evaluator, plus the chunk's arrays
+    (pxr's copies of them until the chunk is saved, and the blocks being evaluated). Peak RSS
+    of one-process bakes of the default head (0.44 MB a frame), 24-480-frame chunks:
+    222-421 MB, 213 MB + 1.0 x the chunk's bytes; this says 256 MiB + 1.5 x."""
+    return PROCESS_BASE_BYTES + int(PROCESS_BYTES_PER_CHUNK_BYTE * chunk * per_frame)
+
+
+def _pool_size(args, chunks: int, frames: int, per_frame: int, *, warn: bool = False) -> int:
+    """:func:`pool_size` for ``args`` and ``chunks`` chunks of ``frames`` frames in all, with
+    the memory this process has left; ``warn``: say so on stderr when the processes asked
+    for (``--workers N``) look bigger than that memory."""
+    from pipeline.machine import available_memory
+
+    memory = available_memory()
+    process = process_bytes(min(args.chunk, frames), per_frame)
+    n = pool_size(args.workers, chunks, frames * per_frame, process, memory)
+    if warn and memory is not None and n > 1 and n * process > memory:
+        sys.stderr.write(f"lw bake: warning: {n} processes may take up to about "
+                         f"{human_size(n * process)}, and {human_size(memory)} of memory is "
+                         f"left to this bake (--workers auto starts no more than fit)\n")
+    return n
 
 
 def _workers(text: str) -> int:
     """``--workers``: an integer, or ``auto`` (:class:`AutoWorkers`) for up to the CPUs this
-    process may run on."""
+    process may run on (:func:`~pipeline.machine.usable_cpus`)."""
     if text.strip().lower() == "auto":
-        try:
-            return AutoWorkers(max(1, len(os.sched_getaffinity(0))))
-        except AttributeError:                 # not Linux
-            return AutoWorkers(max(1, os.cpu_count() or 1))
+        from pipeline.machine import usable_cpus
+
+        return AutoWorkers(usable_cpus())
     try:
         return int(text)
     except ValueError:
@@ -426,9 +463,9 @@ def _run_bake(args, out: Path, inputs, t0: float) -> dict:
 
     head = read_head(stage)   # fail early, in the parent, with the file/prim/attribute message
     n_chunks = len(plan_chunks(first, last, args.chunk))
-    if not args.scheduler and n_chunks > 1 and pool_size(
-            args.workers, n_chunks, (last - first + 1) * _bytes_per_frame(
-                head, args.form, args.samples)) > 1:
+    if not args.scheduler and n_chunks > 1 and _pool_size(
+            args, n_chunks, last - first + 1, _bytes_per_frame(head, args.form,
+                                                               args.samples)) > 1:
         start_forkserver()            # while this process reads the animation, builds the job
     check_inputs(stage, args.head, args.anims, tool="lw bake", usage="lw bake HEAD [ANIM ...]")
     composed = _Composed(stage, head)
@@ -555,8 +592,8 @@ def _bake_chunks(args, spec: BakeSpec, chunks, chunk_dir: Path, client, composed
             return key, composed.job(spec)
     else:                             # nothing to evaluate here (Dask workers read the
         composed.drop()               # inputs themselves; or every chunk is reused)
-    workers = None if client is not None else pool_size(args.workers, len(todo),
-                                                            todo_frames * per_frame)
+    workers = None if client is not None else _pool_size(args, len(todo), todo_frames,
+                                                             per_frame, warn=True)
     run = executor(workers or 1, len(todo), client, make_job)
     for path in run(bake_chunk, todo):
         name = Path(path).stem.split("_")

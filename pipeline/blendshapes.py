@@ -23,7 +23,6 @@ from pathlib import Path
 from pipeline.common import (
     USD_SUFFIXES,
     Progress,
-    available_memory,
     check_inputs,
     check_output,
     check_samples,
@@ -31,6 +30,7 @@ from pipeline.common import (
     make_parser,
     print_json,
 )
+from pipeline.machine import available_memory
 
 __all__ = ["main", "run_blendshapes"]
 

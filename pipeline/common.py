@@ -295,22 +295,6 @@ def human_size(n: float) -> str:
     return f"{n / 2**10:.0f} KB"
 
 
-def available_memory() -> int | None:
-    """Bytes of memory this machine can give a new process without swapping (Linux
-    ``MemAvailable``; else the free physical pages), or None where it cannot be told."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
 def print_json(obj) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True) + "\n")
 

@@ -288,12 +288,10 @@ def test_output_must_be_a_usd_file_and_the_head_a_head(small_shot_inputs, tmp_pa
 
 
 def test_workers_auto_is_up_to_one_per_usable_cpu_as_the_work_pays_for():
-    import os
-
-    from pipeline import bake
+    from pipeline import bake, machine
 
     args = bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "auto"])
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cpus = machine.usable_cpus()               # the affinity, under any cgroup CPU quota
     assert args.workers == cpus >= 1 and isinstance(args.workers, bake.AutoWorkers)
     three = bake._parser().parse_args(["h.usda", "-o", "s.usd", "--workers", "3"]).workers
     assert three == 3 and not isinstance(three, bake.AutoWorkers)
