@@ -60,6 +60,29 @@ def peak_rss_mb(cmd: list[str]) -> float:
     return int(out) / 1024.0
 
 
+def machine_info() -> dict:
+    """What the figures were measured on: the CPUs this process may use (under any cgroup
+    quota), the CPU's model, and the kernel's free page reporting delay where it has one (a
+    VM whose host takes back freed guest memory: writing it again is slow, see
+    docs/design.md "Fresh memory"; None elsewhere)."""
+    from pipeline.machine import usable_cpus
+
+    model = None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            model = next((line.split(":", 1)[1].strip() for line in fh
+                          if line.startswith("model name")), None)
+    except OSError:
+        pass
+    delay = None
+    try:
+        delay = int(Path("/sys/module/page_reporting/parameters/page_reporting_delay_ms")
+                    .read_text())
+    except (OSError, ValueError):
+        pass
+    return {"cpus": usable_cpus(), "cpu_model": model, "page_reporting_delay_ms": delay}
+
+
 def emit(result: dict, json_out: str | None) -> None:
     line = json.dumps(result, sort_keys=True)
     if json_out:

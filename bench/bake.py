@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import emit, peak_rss_mb  # noqa: E402
+from _common import emit, machine_info, peak_rss_mb  # noqa: E402
 
 from pipeline.bake import chunk_folder  # noqa: E402
 
@@ -211,6 +211,7 @@ def main(argv=None) -> int:
             "folder": tempfile.gettempdir() if args.dir is None else args.dir,
             "head_format": args.head_format,
             "loadavg_1min_at_start": None if load is None else round(load, 2),
+            "machine": machine_info(),
         }
         if args.memory:
             small_head, _ = _inputs(folder, 1.0, samples=args.memory_samples)

@@ -112,3 +112,20 @@ def test_more_processes_than_the_memory_left_holds_are_said(workers, warned, mon
     err = capsys.readouterr().err
     assert n == (4 if warned else 2)
     assert ("lw bake: warning: 4 processes may take up to about" in err) == warned, err
+
+
+def test_the_benchmarks_say_what_machine_they_measured(monkeypatch):
+    """``bench/_common.machine_info`` (in every ``bench/bake.py`` result): the usable CPUs,
+    the CPU's model and the free page reporting delay, None where there is none."""
+    import sys
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "bench"))
+    monkeypatch.delitem(sys.modules, "_common", raising=False)
+    from _common import machine_info
+
+    info = machine_info()
+    assert set(info) == {"cpus", "cpu_model", "page_reporting_delay_ms"}
+    assert info["cpus"] == machine.usable_cpus()
+    assert info["cpu_model"] is None or isinstance(info["cpu_model"], str)
+    delay = info["page_reporting_delay_ms"]
+    assert delay is None or (isinstance(delay, int) and delay >= 0)
