@@ -42,7 +42,10 @@ def cubic_weights(x: np.ndarray, deriv: int = 0) -> np.ndarray:
     if deriv == 0:
         x2 = x * x
         x3 = x2 * x
-        w = np.stack([(1 - x) ** 3, 3 * x3 - 6 * x2 + 4, -3 * x3 + 3 * x2 + 3 * x + 1, x3], -1)
+        y = 1 - x
+        # products, not ``** 3``: numpy's power is CPU-dispatched (AVX-512 rounds it
+        # differently), multiplication is exact IEEE everywhere (lw_usd.hbspline.portable)
+        w = np.stack([y * y * y, 3 * x3 - 6 * x2 + 4, -3 * x3 + 3 * x2 + 3 * x + 1, x3], -1)
         return w / 6.0
     if deriv == 1:
         x2 = x * x

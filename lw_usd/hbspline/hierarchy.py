@@ -333,7 +333,8 @@ def push_down(ops: LevelOperators, base_points: np.ndarray | None = None,
               hook: Callable[[int, np.ndarray], np.ndarray] | None = None,
               *, stop: int | None = None, grid: bool = True,
               offsets: Sequence[np.ndarray] | None = None,
-              dtype: type | np.dtype = np.float64) -> list[np.ndarray]:
+              dtype: type | np.dtype = np.float64,
+              single_fast: bool = True) -> list[np.ndarray]:
     """Evaluate every level's net, coarse to fine.
 
     Parameters
@@ -356,6 +357,10 @@ def push_down(ops: LevelOperators, base_points: np.ndarray | None = None,
         Arithmetic and result type. float64 (default) is exact to rounding; float32 halves the
         memory traffic of a per-frame push-down whose nets are only tessellated (about 1e-6
         relative error).
+    single_fast : bool
+        A single frame of a periodic surface takes the block-window path (default; faster,
+        its products are BLAS's, so its last bits depend on the CPU); False gives it the
+        bits of the batched path, the same on every machine (:func:`refine_level`).
 
     Returns
     -------
@@ -385,7 +390,7 @@ def push_down(ops: LevelOperators, base_points: np.ndarray | None = None,
     plans = _plans(ops, dt) if stop > 0 else []
     for k in range(stop + 1):
         if k > 0:
-            x = _refine_level(ops, plans[k], x, nf, dt, offsets)
+            x = _refine_level(ops, plans[k], x, nf, dt, offsets, single_fast=single_fast)
             net = x.reshape(-1, 3) if nf == 1 and not lead else \
                 np.ascontiguousarray(x.reshape(-1, nf, 3).transpose(1, 0, 2)).reshape(
                     *lead, -1, 3)
@@ -581,8 +586,9 @@ def refine_level(ops: LevelOperators, k: int, x: np.ndarray, nf: int, *,
     out : (n_k, nf * 3), optional   where to write the result (else a fresh array)
     offsets : as in :func:`push_down`
     single_fast : a single frame of a periodic surface takes the block-window path (faster,
-        different rounding); ``False`` gives every frame the bits of the batched path, whatever
-        the batch (a bake needs that: a frame must not depend on the frames baked with it)
+        different rounding, and BLAS's products, whose last bits depend on the CPU); ``False``
+        gives every frame the bits of the batched path, whatever the batch and the machine (a
+        bake needs that: a frame must not depend on the frames baked with it, nor on where)
 
     Returns
     -------

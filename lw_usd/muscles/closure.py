@@ -40,6 +40,7 @@ import numpy as np
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import frames_from_derivatives
+from lw_usd.hbspline.portable import arctan2, matmul, norm
 from lw_usd.muscles.fields import fade
 
 __all__ = ["Closure", "closure_geometry", "rotate_entries"]
@@ -97,18 +98,19 @@ def closure_geometry(name: str, pts: np.ndarray, frames: tuple[np.ndarray, ...],
     centre : (3,)           the centre of the bulge (the eyeball) the lids turn about
     """
     k = foci[1] - foci[0]
-    half = 0.5 * max(np.linalg.norm(k), _EPS)
+    half = 0.5 * max(norm(k), _EPS)
     k = k / (2.0 * half)
     mid = 0.5 * (foci[0] + foci[1])
     tu, tv, n = frames
     c = np.asarray(centre, dtype=np.float64)
-    e0 = (mid - c) - ((mid - c) @ k) * k
-    e0 /= max(np.linalg.norm(e0), _EPS)
+    e0 = (mid - c) - matmul(mid - c, k) * k
+    e0 /= max(norm(e0), _EPS)
     e1 = np.cross(k, e0)
 
     def angles(p: np.ndarray):
         rel = p - c
-        return np.arctan2(rel @ e1, rel @ e0), (rel @ k - (mid - c) @ k) / half
+        return (arctan2(matmul(rel, e1), matmul(rel, e0)),
+                (matmul(rel, k) - matmul(mid - c, k)) / half)
 
     sp, sn, sy = samples
     sshell = _shell(sp, sn, c, mid, k, half, MARGIN_FACING)
@@ -175,8 +177,9 @@ def _shell(pts, n, c, mid, k, half, facing: float = 0.5) -> np.ndarray:
     (``n . unit(p - c) > facing``)."""
     rel = pts - c
     u = rel / np.maximum(np.linalg.norm(rel, axis=1, keepdims=True), _EPS)
-    x3 = (rel @ k - (mid - c) @ k) / half
-    return (np.einsum("ij,ij->i", n, u) > facing) & (rel @ (mid - c) > 0.0) & (np.abs(x3) < 1.2)
+    x3 = (matmul(rel, k) - matmul(mid - c, k)) / half
+    return ((np.einsum("ij,ij->i", n, u) > facing) & (matmul(rel, mid - c) > 0.0)
+            & (np.abs(x3) < 1.2))
 
 
 def rotate_entries(su: np.ndarray, sv: np.ndarray, axis: np.ndarray, theta: np.ndarray,

@@ -17,6 +17,7 @@ import numpy as np
 
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import HierarchicalSurface, spmm
+from lw_usd.hbspline.portable import matmul, norm
 from lw_usd.muscles.closure import rotate_entries
 from lw_usd.muscles.fields import MAX_SHORTENING, MuscleField, node_parameters
 from lw_usd.muscles.model import Muscle
@@ -413,10 +414,10 @@ def calibrate_level(hs: HierarchicalSurface, plan: LevelPlan, neutral: list[np.n
         sel = plan.ent_muscle == j
         ref = basis_rows(hs, k, f.ref_uv[None])
         w = np.asarray(ref[:, verts[sel]].todense()).ravel()
-        moved = float(np.linalg.norm(w @ d[sel]))
+        moved = norm(matmul(w, d[sel]))
         if f.ref_travel < 0:      # sphincter: contract the reference ring by 25%
             centre = basis_rows(hs, k, f.ends_uv[:1]) @ xs[k]
-            travel = MAX_SHORTENING * float(np.linalg.norm(ref @ xs[k] - centre))
+            travel = MAX_SHORTENING * norm(ref @ xs[k] - centre)
         else:
             travel = f.ref_travel * lengths[j]
         if not moved > 1e-12 * lengths[j]:
@@ -424,6 +425,6 @@ def calibrate_level(hs: HierarchicalSurface, plan: LevelPlan, neutral: list[np.n
                               f"area of influence is too small for level {k}")
         gains[j] = travel / moved
         wb = np.asarray(basis_rows(hs, k, f.bulge_uv[None])[:, verts[sel]].todense()).ravel()
-        level_bulge = abs(float(wb @ plan.bulge[sel, 0]))
+        level_bulge = abs(float(matmul(wb, plan.bulge[sel, 0])))
         bulge[j] = m.skin_thickness * lengths[j] / max(level_bulge, 1e-12)
     return gains, bulge

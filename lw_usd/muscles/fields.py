@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lw_usd.hbspline import HierarchicalSurface, evaluate_net, frames_from_derivatives
+from lw_usd.hbspline.portable import arctan2, matmul, norm, solve2
 from lw_usd.muscles.model import Muscle
 
 if TYPE_CHECKING:  # closure uses this module's profiles; it is imported where it is used
@@ -155,10 +156,10 @@ def _chart(hs: HierarchicalSurface, net_k: np.ndarray, k: int, centre: np.ndarra
     uv = centre.reshape(1, 2)
     su = evaluate_net(net_k, uv, periodic=hs.periodic, level=k, deriv=(1, 0))[0]
     sv = evaluate_net(net_k, uv, periodic=hs.periodic, level=k, deriv=(0, 1))[0]
-    t1 = su / max(np.linalg.norm(su), 1e-300)
-    t2 = sv - (sv @ t1) * t1
-    t2 = t2 / max(np.linalg.norm(t2), 1e-300)
-    return np.array([[t1 @ su, t1 @ sv], [t2 @ su, t2 @ sv]])
+    t1 = su / max(norm(su), 1e-300)
+    t2 = sv - matmul(sv, t1) * t1
+    t2 = t2 / max(norm(t2), 1e-300)
+    return np.array([[matmul(t1, su), matmul(t1, sv)], [matmul(t2, su), matmul(t2, sv)]])
 
 
 def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
@@ -176,14 +177,14 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
         f1, f2 = m.foci
         centre = f1 + 0.5 * wrap_uv(hs, f2 - f1)
         g = _chart(hs, net_k, k, centre)
-        q = wrap_uv(hs, uv - centre) @ g.T
-        qf = wrap_uv(hs, m.foci - centre) @ g.T
-        c = 0.5 * np.linalg.norm(qf[1] - qf[0])
+        q = matmul(wrap_uv(hs, uv - centre), g.T)
+        qf = matmul(wrap_uv(hs, m.foci - centre), g.T)
+        c = 0.5 * norm(qf[1] - qf[0])
         a = ln * c
         b = math.sqrt(a * a - c * c)
         e1 = (qf[1] - qf[0]) / (2.0 * c)
-        x = q @ e1
-        y = q @ np.array([-e1[1], e1[0]])
+        x = matmul(q, e1)
+        y = matmul(q, np.array([-e1[1], e1[0]]))
         r = np.sqrt((x / a) ** 2 + (y / b) ** 2)
         w = fade(r, SPHINCTER_PLATEAU, 1.0)
         zero = np.zeros_like(w)
@@ -192,31 +193,31 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
             rot = np.array([e1, [-e1[1], e1[0]]]) / c
 
             def to_chart(at: np.ndarray) -> np.ndarray:
-                return (wrap_uv(hs, at - centre) @ g.T) @ rot.T
+                return matmul(matmul(wrap_uv(hs, at - centre), g.T), rot.T)
             return _closure_field(hs, net_k, m, uv, r, to_chart, pivot)
         ref_q = SPHINCTER_PLATEAU * a * e1
-        ref_uv = centre + np.linalg.solve(g, ref_q)
+        ref_uv = centre + solve2(g, ref_q)
         return _pack(w, zero, zero, w, w, 0.0, np.stack([centre, centre]), (k, k),
                      ref_uv, -1.0, centre)
     att, ins = m.attachment, m.insertion
     d_ai = wrap_uv(hs, ins - att)
     centre = att + 0.5 * d_ai
     g = _chart(hs, net_k, k, centre)
-    qa = wrap_uv(hs, att - centre) @ g.T
-    qi = wrap_uv(hs, ins - centre) @ g.T
-    s = np.linalg.norm(qi - qa)
+    qa = matmul(wrap_uv(hs, att - centre), g.T)
+    qi = matmul(wrap_uv(hs, ins - centre), g.T)
+    s = norm(qi - qa)
     e1 = (qi - qa) / s
     e2 = np.array([-e1[1], e1[0]])
-    q = wrap_uv(hs, uv - centre) @ g.T - qa
-    x = (q @ e1) / s
-    y = (q @ e2) / s
+    q = matmul(wrap_uv(hs, uv - centre), g.T) - qa
+    x = matmul(q, e1) / s
+    y = matmul(q, e2) / s
     zero = np.zeros_like(x)
     half = math.radians(m.angle) / 2.0
     ends = np.stack([att, att + d_ai])
     if m.kind == "fan":
         dist = np.hypot(x, y)
         radial = np.where(dist <= 1.0, rise(dist), fade(dist, 1.0, ln))
-        w = radial * _ang(np.arctan2(np.abs(y), x), half)
+        w = radial * _ang(arctan2(np.abs(y), x), half)
         return _pack(w, w, zero, zero, w, 0.0, ends, (m.attachment_level, k), ends[1],
                      MAX_SHORTENING, ends[1])
     if m.kind == "sheet":
@@ -228,7 +229,7 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
         reach = ln - 1.0
         dist = np.hypot(ln - x, y)
         radial = np.where(dist <= reach, rise(dist / reach), fade(dist, reach, ln))
-        w = radial * _ang(np.arctan2(np.abs(y), ln - x), half)
+        w = radial * _ang(arctan2(np.abs(y), ln - x), half)
         return _pack(w, -w, zero, zero, w, ln, ends, (m.attachment_level, k), ends[1],
                      MAX_SHORTENING, ends[1])
     lat = _lat(y, m.width)
@@ -236,7 +237,7 @@ def make_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle,
         inside = (x > 0.0) & (x < 1.0)
         sx = np.sin(np.pi * np.clip(x, 0.0, 1.0))
         cx = np.cos(np.pi * np.clip(x, 0.0, 1.0))
-        s_ax = np.where(inside, -2.0 * sx**3 * cx / _PINNED_NORM, 0.0) * lat
+        s_ax = np.where(inside, -2.0 * (sx * sx * sx) * cx / _PINNED_NORM, 0.0) * lat
         bulge = -np.where(inside, sx**2, 0.0) * lat
         ref = att + PINNED_PEAK * d_ai
         mid = att + 0.5 * d_ai
@@ -262,7 +263,7 @@ def _over_bulge(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, bulges
     b = np.asarray(bulges, dtype=np.float64).reshape(-1, 3)
     d = np.linalg.norm(b - foci.mean(0), axis=1)
     j = int(np.argmin(d))
-    return b[j] if d[j] < np.linalg.norm(foci[1] - foci[0]) else None
+    return b[j] if d[j] < norm(foci[1] - foci[0]) else None
 
 
 def _closure_field(hs: HierarchicalSurface, net_k: np.ndarray, m: Muscle, uv: np.ndarray,

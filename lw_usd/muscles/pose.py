@@ -245,7 +245,9 @@ def _bone_levels(bones: Bones, ops: LevelOperators, level: int):
            np.asarray(bones.neck_weights).tobytes())
     got = ops._cache.get(key)
     if got is None:
-        nets = push_down(ops, stop=level, grid=False)
+        # the batched path's bits, the same on every machine (lw_usd.hbspline.portable): a
+        # bake's posed levels start from these nets
+        nets = push_down(ops, stop=level, grid=False, single_fast=False)
         wj = [np.asarray(bones.jaw_weights, dtype=np.float64).reshape(-1)]
         wn = [np.asarray(bones.neck_weights, dtype=np.float64).reshape(-1)]
         for k in range(level):

@@ -46,6 +46,7 @@ from lw_usd import errors
 from lw_usd.errors import MuscleError, SurfaceError
 from lw_usd.hbspline import HierarchicalSurface, LevelOperators, make_operators, refine_level
 from lw_usd.hbspline.hierarchy import sized_buffers
+from lw_usd.hbspline.portable import norm
 from lw_usd.muscles.bones import Bones
 from lw_usd.muscles.contract import (
     LevelPlan,
@@ -529,9 +530,9 @@ def make_muscle_rig(surface: HierarchicalSurface, muscles: Sequence[Muscle],
             raise MuscleError(f"muscle {m.name!r}: ends outside the surface: {exc}") from None
         if m.kind == "sphincter":
             foci = basis_rows(hs, m.level, m.foci) @ neutral[m.level].reshape(-1, 3)
-            lengths[i] = m.length * np.linalg.norm(foci[1] - foci[0])
+            lengths[i] = m.length * norm(foci[1] - foci[0])
         else:
-            lengths[i] = float(np.linalg.norm(pts[1] - pts[0]))
+            lengths[i] = norm(pts[1] - pts[0])
         if not lengths[i] > 1e-9:
             raise MuscleError(f'muscle {m.name!r}: "attachment" and "insertion" are the same '
                               "point on the surface (rest length 0)")

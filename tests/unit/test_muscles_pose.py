@@ -277,7 +277,8 @@ def test_bone_levels_are_posed_rigidly_with_refined_weights():
     jaw, neck = np.array([0.0, 25.0]), np.array([[0.0, 0.0, 0.0], [5.0, -10.0, 3.0]])
     nets = push_down(ops, pose_base_points(b, base, jaw, neck), grid=False,
                      hook=bone_hook(b, ops, jaw, neck))
-    neutral = push_down(ops, grid=False)
+    # the bone levels start from the batched path's neutral nets (the same bits on any CPU)
+    neutral = push_down(ops, grid=False, single_fast=False)
     wj, wn = w.reshape(-1), np.full(w.size, 0.7)
     posed = pose_levels(b, ops, jaw, neck)
     assert len(posed) == BONE_LEVEL + 1
