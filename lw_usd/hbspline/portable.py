@@ -22,18 +22,18 @@ import numpy as np
 
 __all__ = ["matmul", "norm", "solve2", "arctan2"]
 
-_SUBSCRIPTS = {(1, 1): "i,i->", (2, 1): "ij,j->i", (1, 2): "j,jk->k", (2, 2): "ij,jk->ik"}
-
-
 def matmul(a, b) -> np.ndarray:
-    """``a @ b`` of float64 vectors and matrices (1-D or 2-D each), without BLAS: a 0-d
-    array for two vectors."""
+    """``a @ b`` of float64 arrays without BLAS: vectors, matrices, or stacks of matrices
+    ``(..., n, m) @ (..., m, p)`` broadcast as ``@`` does; a 0-d array for two vectors."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    sub = _SUBSCRIPTS.get((a.ndim, b.ndim))
-    if sub is None:
-        raise ValueError(f"matmul: expected 1-D or 2-D operands, got {a.ndim}-D and "
-                         f"{b.ndim}-D")
+    if a.ndim == 0 or b.ndim == 0:
+        raise ValueError(f"matmul: expected arrays of 1 or more dimensions, got {a.ndim}-D "
+                         f"and {b.ndim}-D")
+    if a.ndim == 1:
+        sub = "i,i->" if b.ndim == 1 else "j,...jk->...k"
+    else:
+        sub = "...ij,j->...i" if b.ndim == 1 else "...ij,...jk->...ik"
     return np.einsum(sub, a, b)
 
 

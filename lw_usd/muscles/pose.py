@@ -34,6 +34,7 @@ import numpy as np
 from lw_usd.errors import MuscleError
 from lw_usd.hbspline import LevelOperators, push_down, refine_level
 from lw_usd.hbspline.hierarchy import _kernels  # the compiled kernels, or None (numpy path)
+from lw_usd.hbspline.portable import matmul, norm
 from lw_usd.muscles.bones import Bones
 
 __all__ = [
@@ -97,9 +98,9 @@ def _cross_matrices(axis: tuple[float, float, float]) -> tuple[np.ndarray, np.nd
     """The cross-product matrix of the unit ``axis`` and its square (axes are few: a rig's
     jaw hinge and the coordinate axes; computed once each, the same values every time)."""
     k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
+    k = k / norm(k)
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    kxkx = kx @ kx
+    kxkx = matmul(kx, kx)
     kx.flags.writeable = kxkx.flags.writeable = False
     return kx, kxkx
 
@@ -110,7 +111,7 @@ def euler_matrices(pitch_yaw_roll_deg: np.ndarray) -> np.ndarray:
     rx = axis_angle_matrices(np.array([1.0, 0.0, 0.0]), r[..., 0])
     ry = axis_angle_matrices(np.array([0.0, 1.0, 0.0]), r[..., 1])
     rz = axis_angle_matrices(np.array([0.0, 0.0, 1.0]), r[..., 2])
-    return ry @ rx @ rz
+    return matmul(matmul(ry, rx), rz)
 
 
 def _rigid(rot: np.ndarray, pivot: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
@@ -184,7 +185,7 @@ def _pose_points(bones: Bones, pts: np.ndarray, wj: np.ndarray, wn: np.ndarray,
     if len(sel) and np.any(jaw):
         ang = np.radians(jaw)[:, None] * wj[None, sel]                 # (F, s)
         k = np.asarray(bones.jaw_axis, dtype=np.float64)
-        k = np.ascontiguousarray(k / np.linalg.norm(k))
+        k = np.ascontiguousarray(k / norm(k))
         c, s = np.cos(ang), np.sin(ang)
         if _kernels is not None:      # in place, the same operations as _rotate
             _kernels.pose_cols(p, nf, n, sel, c, s, -1, k)
@@ -354,7 +355,7 @@ def jaw_transform(bones: Bones, jaw_deg=0.0, neck_deg=None) -> np.ndarray:
     if neck_deg is not None:
         h = head_transform(bones, neck_deg)
         hb = h.ndim == 3
-        t = (h if hb else h[None]) @ t
+        t = matmul(h if hb else h[None], t)
         jb = jb or hb
     return t if jb else t[0]
 
@@ -404,11 +405,11 @@ def _eyes_on(bones: Bones, gaze: np.ndarray, h: np.ndarray) -> np.ndarray:
     if len(gaze) not in (1, nf) or len(h) not in (1, nf):
         raise MuscleError(f'"gaze" and "neck" disagree in frames: {len(gaze)} vs {len(h)}')
     g = np.radians(gaze)
-    rot = (axis_angle_matrices(np.array([0.0, 1.0, 0.0]), g[:, 0])
-           @ axis_angle_matrices(np.array([1.0, 0.0, 0.0]), g[:, 1]))   # (Fg, 3, 3)
+    rot = matmul(axis_angle_matrices(np.array([0.0, 1.0, 0.0]), g[:, 0]),
+                 axis_angle_matrices(np.array([1.0, 0.0, 0.0]), g[:, 1]))   # (Fg, 3, 3)
     centres = np.asarray(bones.eye_centers, dtype=np.float64).reshape(2, 3)
     eye = _rigid(rot[:, None], centres[None])                           # (Fg, 2, 4, 4)
-    t = h[:, None] @ eye
+    t = matmul(h[:, None], eye)
     return np.broadcast_to(t, (nf, 2, 4, 4)).copy()
 
 
@@ -426,7 +427,7 @@ def part_transforms(bones: Bones, jaw: np.ndarray, neck: np.ndarray,
         raise MuscleError(f'"jaw", "neck" and "gaze" disagree in frames: {len(jaw_a)}, '
                           f"{len(neck_a)} and {len(gaze_a)}")
     h = _head_rigid(bones, neck_a)
-    lower = h @ _jaw_rigid(bones, jaw_a)
+    lower = matmul(h, _jaw_rigid(bones, jaw_a))
     eyes = _eyes_on(bones, gaze_a, h)
     return (np.broadcast_to(h, (nf, 4, 4)), np.broadcast_to(lower, (nf, 4, 4)),
             np.broadcast_to(eyes, (nf, 2, 4, 4)))

@@ -29,15 +29,22 @@ def _numpy_dispatch() -> list[str]:
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
+    import numpy as np
+
     from lw_usd.anim import make_performance, make_resolver
+    from lw_usd.anim.performance import make_performance_data
     from lw_usd.face.facs import au_table, emotion_table
     from lw_usd.usd import write_animation, write_head
 
     d = tmp_path_factory.mktemp("portable")
     write_head(build.build_head("default", samples_per_patch=4), d / "head.usda")
-    perf = make_performance(1.0, fps=24, blink=True, say=None,
+    perf = make_performance(1.0, fps=24, blink=True, say="hello there", audio="none",
                             emotions=[("happiness", 0.7), ("surprise", 0.5)], seed=5,
                             resolver=make_resolver(au_table(), emotion_table=emotion_table()))
+    t = np.linspace(0.0, 1.0, len(perf.frames))          # and the head turns: every bone
+    neck = np.stack([6 * np.sin(6 * t), -12 * np.sin(4 * t), 4 * np.cos(5 * t)], -1)
+    perf = make_performance_data(perf.fps, perf.frames, perf.muscles, perf.jaw, neck, perf.gaze)
+    assert perf.jaw.max() > 5.0
     write_animation(perf, d / "anim.usda")
     return d
 
@@ -78,8 +85,10 @@ def test_the_portable_products_and_angles_agree_with_numpys():
     np.testing.assert_allclose(solve2(m, v[:2]), np.linalg.solve(m, v[:2]), rtol=1e-13)
     with pytest.raises(np.linalg.LinAlgError):
         solve2(np.ones((2, 2)), v[:2])
-    with pytest.raises(ValueError, match="1-D or 2-D"):
-        matmul(np.ones((2, 2, 2)), v)
+    with pytest.raises(ValueError, match="1 or more dimensions"):
+        matmul(np.float64(2.0), v)
+    s, t = rng.normal(size=(7, 1, 4, 4)), rng.normal(size=(3, 4, 4))          # stacks
+    np.testing.assert_allclose(matmul(s, t), s @ t, rtol=1e-13, atol=1e-13)
     for sy, sx in ((1.0, 1.0), (1e-6, 1e3), (1e3, 1e-6)):       # every quadrant and octant
         y, x = rng.normal(size=(2, 100_000)) * np.array([[sy], [sx]])
         got, want = arctan2(y, x), np.arctan2(y, x)
