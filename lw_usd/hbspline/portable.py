@@ -22,6 +22,7 @@ import numpy as np
 
 __all__ = ["matmul", "norm", "solve2", "arctan2"]
 
+
 def matmul(a, b) -> np.ndarray:
     """``a @ b`` of float64 arrays without BLAS: vectors, matrices, or stacks of matrices
     ``(..., n, m) @ (..., m, p)`` broadcast as ``@`` does; a 0-d array for two vectors."""
