@@ -130,11 +130,13 @@ class HeadEvaluator:
         if self.tessellation is None:
             raise FaceError("a cage evaluator has no tessellation")
         tess = self.tessellation
-        neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
+        # the neutral frame as a bake writes its frames: the same bits on any machine
+        # (Tessellation.points' dense products are BLAS's, whose rounding depends on the CPU)
+        rest = self.evaluate(np.zeros((1, len(self.muscle_names))), np.zeros(1),
+                             np.zeros((1, 3)), np.zeros((1, 2)))
         return {"faceVertexCounts": tess.face_vertex_counts,
                 "faceVertexIndices": tess.face_vertex_indices, "st": tess.st,
-                "points": tess.points(neutral, dtype=np.float64).reshape(-1, 3),
-                "subdivisionScheme": "none"}
+                "points": rest.points[0].astype(np.float64), "subdivisionScheme": "none"}
 
 
 def _extents(pts: np.ndarray) -> np.ndarray:

@@ -49,21 +49,25 @@ def inputs(tmp_path_factory):
     return d
 
 
-def _bake(d, name: str, **env) -> dict:
+def _bake(d, name: str, *extra: str, **env) -> dict:
     out = d / name / "shot.usd"
     out.parent.mkdir()
     run = subprocess.run(
         [sys.executable, "-m", "pipeline", "bake", str(d / "head.usda"), str(d / "anim.usda"),
-         "-o", str(out), "--chunk", "10", "--quiet"],
+         "-o", str(out), "--chunk", "10", "--quiet", *extra],
         capture_output=True, text=True, timeout=300,
         env={**os.environ, "LW_CACHE_DIR": "off", **env})
     assert run.returncode == 0, run.stderr
     return tree_bytes(out.parent)
 
 
-def test_a_bake_writes_the_same_bytes_whatever_the_cpus_code_paths(inputs):
-    here = _bake(inputs, "here")
-    other = _bake(inputs, "other", OPENBLAS_CORETYPE="Prescott",
+@pytest.mark.parametrize("extra", [(), ("--samples", "3")], ids=["mesh", "other-density"])
+def test_a_bake_writes_the_same_bytes_whatever_the_cpus_code_paths(inputs, extra):
+    """Also at another density than the head's, whose shot authors its own topology and
+    neutral points (they came from the tessellation's dense products, BLAS's)."""
+    tag = "-".join(extra) or "mesh"
+    here = _bake(inputs, f"here{tag}", *extra)
+    other = _bake(inputs, f"other{tag}", *extra, OPENBLAS_CORETYPE="Prescott",
                   NPY_DISABLE_CPU_FEATURES=" ".join(_numpy_dispatch()))
     assert sum("chunk_" in name for name in here) == 3     # 25 frames in chunks of 10
     assert here == other
