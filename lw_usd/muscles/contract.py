@@ -143,7 +143,7 @@ def _workspace_rows(plan: LevelPlan) -> dict[str, tuple[int, bool]]:
     e, nu, mk = len(plan.ent_vertex), len(plan.vertices), len(plan.muscles)
     rows = {"N": (nu, True), "total": (nu, True), "largest": (nu, False),
             "length": (nu, False), "target": (mk, True), "axis": (mk, True),
-            "ends": (2 * mk, True)}
+            "ends": (2 * mk, True), "end_rows": (2 * mk, True)}
     rows.update({name: (e, True) for name in ("pull", "normal", "out")})
     rows.update({name: (e, False) for name in ("s1", "s2", "s3", "s4")})
     return rows
@@ -225,9 +225,11 @@ def level_displacements(plan: LevelPlan, xs, a: np.ndarray, gains: np.ndarray,
     np.maximum(ln, _TINY, out=ln)
     n /= ln[..., None]
     # the muscles' ends on their levels' current surfaces, targets and axes
-    ends = ws["ends"]
-    for j, rows, slots in plan.ends:
-        ends[slots] = (rows @ xs[j]).reshape(-1, nf, 3)
+    ends, scratch = ws["ends"], ws["end_rows"]
+    for j, rows, slots in plan.ends:      # scipy's sums, without its per-call overhead
+        got = scratch[: rows.shape[0]]
+        spmm(rows, xs[j], got.reshape(rows.shape[0], nf * 3))
+        ends[slots] = got
     mk = len(plan.muscles)
     ea, eb = ends[:mk], ends[mk:]
     axis, target = ws["axis"], ws["target"]
