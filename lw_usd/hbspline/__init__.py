@@ -4,14 +4,19 @@ See ``docs/hbspline.md`` for the conventions (parameters in level-0 patch units,
 offset in orthonormal local frames, sparse offsets).
 """
 
-from lw_usd.hbspline.basis import UniformBasis, cubic_weights, design_matrix, make_basis
+from lw_usd.hbspline.basis import (
+    UniformBasis,
+    cubic_weights,
+    design_matrix,
+    evaluate_net,
+    make_basis,
+)
 from lw_usd.hbspline.edit import edit_point, edit_points, overlay_mask, support_weights
 from lw_usd.hbspline.fit import FitReport, fit_hierarchy, sample_grid
 from lw_usd.hbspline.hierarchy import (
     HierarchicalSurface,
     LevelOperators,
     apply_sparse,
-    evaluate_net,
     flatten_net,
     frames_from_derivatives,
     level_bases,

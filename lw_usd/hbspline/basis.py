@@ -20,7 +20,7 @@ from lw_usd.errors import SurfaceError
 if TYPE_CHECKING:   # scipy is imported where a sparse matrix is made (it costs ~0.13 s)
     import scipy.sparse as sp
 
-__all__ = ["UniformBasis", "make_basis", "cubic_weights", "design_matrix"]
+__all__ = ["UniformBasis", "make_basis", "cubic_weights", "design_matrix", "evaluate_net"]
 
 
 def cubic_weights(x: np.ndarray, deriv: int = 0) -> np.ndarray:
@@ -237,3 +237,30 @@ def design_matrix(bu: UniformBasis, bv: UniformBasis, uv: np.ndarray,
                       shape=(n, bu.n_cv * bv.n_cv))
     m.sum_duplicates()
     return m
+
+
+def evaluate_net(net: np.ndarray, uv: np.ndarray, *, periodic: tuple[bool, bool] = (True, True),
+                 level: int = 0, deriv: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Evaluate the B-spline surface of one net at scattered parameters.
+
+    Parameters
+    ----------
+    net : (nu_k, nv_k, 3) float64   control net of level ``level``
+    uv : (n, 2) float64             parameters, level-0 patch units
+    deriv : (du, dv)                derivative orders (0..2 each)
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    net = np.asarray(net, dtype=np.float64)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    h = 2.0 ** -level
+    bu = UniformBasis(net.shape[0], periodic[0], h) if periodic[0] else \
+        make_basis((net.shape[0] - 3), periodic=False, h=h)
+    bv = UniformBasis(net.shape[1], periodic[1], h) if periodic[1] else \
+        make_basis((net.shape[1] - 3), periodic=False, h=h)
+    iu, wu = bu.locate(uv[:, 0], deriv[0])
+    iv, wv = bv.locate(uv[:, 1], deriv[1])
+    g = net[iu[:, :, None], iv[:, None, :]]            # (n, 4, 4, 3)
+    return np.einsum("na,nb,nabc->nc", wu, wv, g)

@@ -7,9 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from lw_usd.errors import SurfaceError
+from lw_usd.hbspline.basis import evaluate_net
 from lw_usd.hbspline.hierarchy import (
     HierarchicalSurface,
-    evaluate_net,
     local_frames,
     make_operators,
     push_down,

@@ -46,7 +46,6 @@ __all__ = [
     "frames_from_derivatives",
     "apply_sparse",
     "flatten_net",
-    "evaluate_net",
     "level_bases",
 ]
 
@@ -775,30 +774,3 @@ def surface_frames(ops: LevelOperators, k: int, net_k: np.ndarray
     fr = frames_from_derivatives(apply_sparse(ops.node_du[k], net_k),
                                  apply_sparse(ops.node_dv[k], net_k))
     return p, fr
-
-
-def evaluate_net(net: np.ndarray, uv: np.ndarray, *, periodic: tuple[bool, bool] = (True, True),
-                 level: int = 0, deriv: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """Evaluate the B-spline surface of one net at scattered parameters.
-
-    Parameters
-    ----------
-    net : (nu_k, nv_k, 3) float64   control net of level ``level``
-    uv : (n, 2) float64             parameters, level-0 patch units
-    deriv : (du, dv)                derivative orders (0..2 each)
-
-    Returns
-    -------
-    (n, 3) float64
-    """
-    net = np.asarray(net, dtype=np.float64)
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    h = 2.0 ** -level
-    bu = UniformBasis(net.shape[0], periodic[0], h) if periodic[0] else \
-        make_basis((net.shape[0] - 3), periodic=False, h=h)
-    bv = UniformBasis(net.shape[1], periodic[1], h) if periodic[1] else \
-        make_basis((net.shape[1] - 3), periodic=False, h=h)
-    iu, wu = bu.locate(uv[:, 0], deriv[0])
-    iv, wv = bv.locate(uv[:, 1], deriv[1])
-    g = net[iu[:, :, None], iv[:, None, :]]            # (n, 4, 4, 3)
-    return np.einsum("na,nb,nabc->nc", wu, wv, g)
