@@ -134,6 +134,8 @@ def _pool_size(args, chunks: int, frames: int, per_frame: int, *, warn: bool = F
     """:func:`pool_size` for ``args`` and ``chunks`` chunks of ``frames`` frames in all, with
     the memory this process has left; ``warn``: say so on stderr when the processes asked
     for (``--workers N``) look bigger than that memory."""
+    if not isinstance(args.workers, AutoWorkers) and (not warn or args.workers <= 1):
+        return args.workers                    # a number as given, nothing to say of it
     from pipeline.machine import available_memory
 
     memory = available_memory()
