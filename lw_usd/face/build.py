@@ -86,13 +86,13 @@ def _close_lips(hs: HierarchicalSurface, *, gap: float = 0.07, level: int = 2,
     fitted lips overlap or touch). Level 2 is fully populated, so the sculpt adds no
     offsets.
     """
-    u = np.linspace(0.3, 4.2, 24)
-    cols = np.concatenate([u, shape.NU - u])
+    u = np.linspace(0.0, 4.2, 26)            # the midline (u = 0) once, both sides beside it
+    cols = np.concatenate([u, shape.NU - u[1:]])
     uv = np.concatenate([np.stack([cols, 0 * cols], 1),
                          np.stack([np.mod(9.0 - cols, shape.NU), 0 * cols], 1)])
     for _ in range(iterations):
         move = 0.5 * (lip_separation(hs, u) - gap)
-        move = np.concatenate([move, move])
+        move = np.concatenate([move, move[1:]])
         delta = np.zeros((len(uv), 3))
         delta[: len(cols), 1] = -move
         delta[len(cols):, 1] = move
