@@ -128,7 +128,7 @@ def _safe(fn, default=None):
     """``fn()``, or ``default`` when the authored data has an unexpected type or shape."""
     try:
         return fn()
-    except (TypeError, ValueError, IndexError, AttributeError):
+    except (TypeError, ValueError, OverflowError, IndexError, AttributeError):
         return default
 
 

@@ -403,3 +403,18 @@ def test_check_range_decides_scalars_as_arrays():
             got = list(check_range(ctx, prim, "x", value, **kw))
             want = list(check_range(ctx, prim, "x", np.asarray([value], np.float64), **kw))
             assert len(got) == len(want), (value, kw)
+
+
+def test_describe_survives_infinite_integers(head_text):
+    # a head whose baseDims were retyped to floats holding inf (found by the mutation test
+    # above: int(inf) raised OverflowError out of describe_stage)
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.ImportFromString(head_text)
+    skin = layer.GetPrimAtPath("/Head/Skin")
+    skin.RemoveProperty(layer.GetAttributeAtPath("/Head/Skin.lw:hbs:baseDims"))
+    Sdf.AttributeSpec(skin, "lw:hbs:baseDims", Sdf.ValueTypeNames.DoubleArray).default = (
+        Vt.DoubleArray([float("inf"), 4.0]))
+    stage = Usd.Stage.Open(layer)
+    info = describe_stage(stage)
+    assert info["heads"][0]["baseDims"] is None
+    assert any(f.severity == "error" for f in validate_stage(stage))
