@@ -8,7 +8,9 @@ B-spline fitter. It is built in four pieces that share one parameterization:
   a Moebius map ``zeta = zeta_n w / (w + zeta_n)`` sends the far rings onto small circles
   around the neck, and an inverse stereographic projection turns ``zeta`` into a direction
   ``d`` from the head centre ``O``. All three maps are conformal, so the rings (``v`` =
-  const) grow from the lips over the face and the head and close around the neck.
+  const) grow from the lips over the face and the head and close around the neck. The
+  Moebius map bends the slit towards the neck pole (the mouth's corners 0.4 cm below its
+  middle, a frown at rest); the rings near the mouth have that bend taken out.
 * **Radial head**: the skin point on the ray ``O + t d`` is the soft union (log-sum-exp of
   ray exit distances) of oriented ellipsoids for cranium, face, jaw, chin, cheeks, brow
   ridge, nose, lips and ears, minus the orbits, plus the eyelid covers and a neck cylinder.
@@ -62,6 +64,7 @@ _NECK_AXIS = np.array([0.0, -1.0, 0.04]) / np.linalg.norm([0.0, -1.0, 0.04])
 _MOUTH = np.array([0.0, 0.0, 9.0])
 _A_W = 0.118  # half-width of the mouth slit in the stereographic plane
 _MU0 = 0.012  # ring of the lip contact line (tiny gap between the lips)
+_LEVEL_REACH = 1.0  # ring (mu) from which the slit's bend is left in (see _directions)
 _SILHOUETTE = 0.5  # smoothing of primitive silhouettes, cm
 #: eyelid thickness over the eyeball, cm
 LID_THICKNESS = 0.5
@@ -126,9 +129,9 @@ _BROW = [
     Ellipsoid((0.0, 8.0, 6.4), (2.4, 2.1, 3.5)),  # glabella
 ]
 _NOSE = [
-    Ellipsoid((0.0, 5.7, 8.7), (1.0, 3.0, 1.7), (-24, 0, 0)),  # nose bridge / dorsum
-    Ellipsoid((0.0, 3.95, 10.4), (1.0, 0.95, 1.25)),  # nose tip
-    *_pair(Ellipsoid((1.0, 3.35, 9.35), (0.9, 0.75, 1.15), (0, 22, 0))),  # alae
+    Ellipsoid((0.0, 5.8, 9.2), (0.95, 3.0, 1.8), (-26, 0, 0)),  # nose bridge / dorsum
+    Ellipsoid((0.0, 3.9, 11.2), (1.05, 1.0, 1.3)),  # nose tip
+    *_pair(Ellipsoid((1.1, 3.4, 9.9), (0.95, 0.8, 1.2), (0, 22, 0))),  # alae
 ]
 _PHILTRUM = [Ellipsoid((0.0, 2.1, 8.0), (1.3, 1.6, 1.2), (-10, 0, 0))]
 _EARS = _pair(Ellipsoid((6.8, 4.2, -1.4), (1.0, 3.0, 1.9), (0, 0, -6)))
@@ -228,6 +231,12 @@ def _directions(u: np.ndarray, mu: np.ndarray) -> np.ndarray:
     den = w + zn
     den = np.where(np.abs(den) < 1e-9, 1e-9, den)
     z = zn * w / den
+    # the Moebius map bends the slit (mu = 0) towards the neck pole, so the mouth's corners
+    # would sit lower than its middle, a frown at rest: take the slit's bend out of the rings
+    # near the mouth, fading to the plain map by mu = _LEVEL_REACH
+    w0 = _A_W * np.cos(nu)
+    bend = (zn * w0 / (w0 + zn)).imag
+    z = z - 1j * (bend * (1.0 - _smooth(mu / _LEVEL_REACH)))
     r2 = np.abs(z) ** 2
     big = r2 > 1e8
     zx, zy = z.real, z.imag

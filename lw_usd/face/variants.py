@@ -76,7 +76,7 @@ VARIANTS: dict[str, tuple[_Edit, ...]] = {
         ("Cheek_L", (-0.7, 0.0, -0.4), 1),
         ("Jaw_L", (-0.35, 0.2, 0.0), 1),
         ("Chin", (0.0, 0.3, -0.5), 1),
-        ("NoseTip", (0.0, 0.0, -0.9), 1),
+        ("NoseTip", (0.0, 0.0, -0.9), 2),         # level 2: the upper lip stays unfolded
         ((2.5, 1.9), (0.5, 0.4, 0.0), 1),
         ((3.5, 2.35), (0.5, 0.6, -0.6), 1),      # more folds the throat as the jaw opens
         ((6.5, 2.2), (0.3, 0.5, -0.8), 1),

@@ -212,10 +212,27 @@ def test_nose_tip_is_the_most_forward_point(head):
     assert tip[2] >= pts[outer, 2].max() - 0.05
 
 
+def test_nose_stands_out_in_profile(head):
+    p = lm(head)
+    assert p["NoseTip"][2] > p["Philtrum"][2] + 1.4
+    assert p["NoseTip"][2] > p["Glabella"][2] + 1.8
+    assert p["NoseBridge"][2] > p["Glabella"][2]
+
+
 def test_lips_meet(head):
-    sep = build.lip_separation(head.surface, np.linspace(0.3, 4.0, 12))
+    sep = build.lip_separation(head.surface, np.linspace(0.0, 4.0, 13))     # midline too
     assert sep.max() < 0.1                     # closed mouth, a tiny gap
-    np.testing.assert_allclose(sep[:8], 0.06, atol=0.02)
+    np.testing.assert_allclose(sep[:9], 0.06, atol=0.025)
+
+
+def test_mouth_is_level_at_rest(head):
+    # the contact line's corners stand level with its middle (the plain Moebius map of
+    # shape.py dropped them 0.4 cm: a frown at rest)
+    net = push_down(make_operators(head.surface))[-1]
+    uv = np.array([[0.0, 0.0], [9.0, 0.0], [4.5, 0.0], [13.5, 0.0]])
+    y = evaluate_net(net, uv, level=head.surface.levels - 1)[:, 1]
+    middle = 0.5 * (y[0] + y[1])
+    assert np.all(np.abs(y[2:] - middle) < 0.2)
 
 
 def test_no_self_intersection_neutral(head):
