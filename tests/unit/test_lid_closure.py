@@ -74,9 +74,9 @@ def test_closure_follows_the_head(face):
 def test_margin_fibres_shorten_less_than_a_full_contraction(face):
     """The lid margins from canthus to canthus, arcs over the globe that the closure turns
     down onto it, change length by far less than the 25% a muscle may shorten (paper
-    section 2.3.4). Measured on the default head: upper 4.04 -> 4.12 cm (+2.1%; the medial
+    section 2.3.4). Measured on the default head: upper 4.03 -> 4.11 cm (+2.0%; the medial
     upper margin lies under the brow, so only 9 of 19 positions are sampled), lower 3.97 ->
-    3.82 cm (-3.9%)."""
+    3.81 cm (-4.1%)."""
     head, rig = face
     hs = head.surface
     top = hs.levels - 1
