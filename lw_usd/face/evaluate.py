@@ -14,6 +14,7 @@ import numpy as np
 
 from lw_usd.errors import FaceError
 from lw_usd.face.bones import pose_parts
+from lw_usd.face.colors import skin_colors
 from lw_usd.face.model import Head
 from lw_usd.hbspline import Tessellation, cage_topology, make_tessellation
 from lw_usd.muscles import make_muscle_rig
@@ -111,8 +112,8 @@ class HeadEvaluator:
                           np.atleast_2d(gaze))
 
     def cage_topology(self) -> dict[str, np.ndarray]:
-        """Topology of the finest net as a Catmull–Clark cage, with its node parameters and
-        its neutral points."""
+        """Topology of the finest net as a Catmull–Clark cage, with its node parameters, its
+        neutral points and its display colours (``None``: one skin colour)."""
         hs = self.head.surface
         counts, idx = cage_topology(hs)
         nu, nv = hs.grid_shape(hs.levels - 1)
@@ -121,12 +122,14 @@ class HeadEvaluator:
         st = np.stack([i.ravel() * h / hs.patch_dims[0], j.ravel() * h / hs.patch_dims[1]], 1)
         neutral = self.rig.evaluate(np.zeros(len(self.muscle_names)))
         return {"faceVertexCounts": counts, "faceVertexIndices": idx, "st": st,
-                "points": neutral.reshape(-1, 3)}
+                "points": neutral.reshape(-1, 3),
+                "displayColor": skin_colors(st, hs.patch_dims)}
 
     def mesh_topology(self) -> dict[str, np.ndarray]:
         """Topology of this evaluator's tessellation (its own density), with its texture
-        coordinates and neutral points: what a shot baked at another density than the head
-        asset's ``lw:hbs:samplesPerPatch`` must author over the asset's skin."""
+        coordinates, neutral points and display colours: what a shot baked at another
+        density than the head asset's ``lw:hbs:samplesPerPatch`` must author over the
+        asset's skin."""
         if self.tessellation is None:
             raise FaceError("a cage evaluator has no tessellation")
         tess = self.tessellation
@@ -136,7 +139,8 @@ class HeadEvaluator:
                              np.zeros((1, 3)), np.zeros((1, 2)))
         return {"faceVertexCounts": tess.face_vertex_counts,
                 "faceVertexIndices": tess.face_vertex_indices, "st": tess.st,
-                "points": rest.points[0].astype(np.float64), "subdivisionScheme": "none"}
+                "points": rest.points[0].astype(np.float64), "subdivisionScheme": "none",
+                "displayColor": skin_colors(tess.st, self.head.surface.patch_dims)}
 
 
 def _extents(pts: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 Layout (docs/usd.md)::
 
     /Head                Xform, kind component, LwFaceAPI + LwBonesAPI
-      Skin               Mesh, LwHierarchicalSplineAPI + LwLandmarksAPI (neutral tessellation)
+      Skin               Mesh, LwHierarchicalSplineAPI + LwLandmarksAPI (neutral tessellation,
+                         displayColor per vertex: lips and mouth tinted)
       Muscles            Scope
         <Name>           BasisCurves, purpose guide, LwMuscleAPI
       EyeL, EyeR, ...    Mesh, LwPartAPI, displayColor
@@ -17,6 +18,7 @@ import numpy as np
 from pxr import Kind, Sdf, Usd, UsdGeom, Vt
 
 from lw_usd.errors import FaceError
+from lw_usd.face.colors import SKIN_COLOR, skin_colors
 from lw_usd.face.model import PART_BINDINGS, Bones, Head, MeshPart
 from lw_usd.hbspline import evaluate_net, make_operators, make_tessellation, push_down
 from lw_usd.muscles.model import Muscle
@@ -33,13 +35,14 @@ from lw_usd.usd.schema import (
 from lw_usd.usd.stage_io import make_stage, pin_stage, save_stage, tf_errors
 
 __all__ = ["write_head", "define_head", "define_skin", "define_muscle", "define_part",
+           "set_skin_colors",
            "SKIN_NAME", "MUSCLES_NAME", "SKIN_COLOR", "MUSCLE_COLOR",
            "MUSCLE_CURVE_SAMPLES", "MUSCLE_CURVE_WIDTH"]
 
 SKIN_NAME = "Skin"
 MUSCLES_NAME = "Muscles"
-#: display colours (linear RGB) for applications that show the asset without our plugin
-SKIN_COLOR = (0.8, 0.62, 0.52)
+#: display colours (linear RGB) for applications that show the asset without our plugin (the
+#: skin's: SKIN_COLOR and the lips' tint of lw_usd.face.colors)
 MUSCLE_COLOR = (0.75, 0.12, 0.1)
 #: vertices of a drawn muscle line (attachment to insertion) and of a sphincter's ellipse
 MUSCLE_CURVE_SAMPLES = (17, 48)
@@ -134,8 +137,8 @@ def define_skin(stage: Usd.Stage, path: Sdf.Path, head: Head, *,
     mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(Vt.Vec3fArray.FromNumpy(points)))
-    mesh.CreateDisplayColorAttr(Vt.Vec3fArray([SKIN_COLOR]))
     st = tess.st
+    set_skin_colors(mesh, st, hs.patch_dims)
     UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
         "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
     ).Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(st, np.float32)))
@@ -161,6 +164,18 @@ def define_skin(stage: Usd.Stage, path: Sdf.Path, head: Head, *,
     _set(prim, "lw:landmark:names", Vt.TokenArray(names))
     _set(prim, "lw:landmark:uv", Vt.Vec2dArray.FromNumpy(np.ascontiguousarray(uv)))
     return mesh
+
+
+
+def set_skin_colors(mesh: UsdGeom.Mesh, st: np.ndarray, patch_dims) -> None:
+    """The skin's ``displayColor``: per vertex from its texture coordinates ``st`` (lips and
+    mouth tinted, :func:`lw_usd.face.colors.skin_colors`), or one skin colour on a surface
+    that is not the Langwidere torus."""
+    colors = skin_colors(st, patch_dims)
+    pv = mesh.CreateDisplayColorPrimvar(
+        UsdGeom.Tokens.constant if colors is None else UsdGeom.Tokens.vertex)
+    pv.Set(Vt.Vec3fArray([SKIN_COLOR]) if colors is None
+           else Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors)))
 
 
 def define_muscle(stage: Usd.Stage, path: Sdf.Path, muscle: Muscle, *, head: Head,

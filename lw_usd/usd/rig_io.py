@@ -28,6 +28,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from lw_usd.errors import MissingPrim, UsdError, WrongLength
 from lw_usd.usd.arrays import to_vt
+from lw_usd.usd.head_write import set_skin_colors
 from lw_usd.usd.naming import make_prim_name
 from lw_usd.usd.stage_io import (
     PathOrStage,
@@ -46,7 +47,6 @@ SKEL_NAME = "Skel"
 ANIM_NAME = "Anim"
 SKIN_NAME = "Skin"
 RIG_KEY = "langwidere:rig"
-_SKIN_COLOR = (0.8, 0.62, 0.52)
 
 
 def _usd_matrix(m: np.ndarray) -> Gf.Matrix4d:
@@ -136,7 +136,7 @@ def write_rig(rig, path: str | os.PathLike, *, head_prim: str = "Head") -> Path:
         skin.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
         skin.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
         skin.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(_vec3f(rig.neutral)))
-        skin.CreateDisplayColorAttr(Vt.Vec3fArray([_SKIN_COLOR]))
+        set_skin_colors(skin, rig.st, rig.head.surface.patch_dims)
         UsdGeom.PrimvarsAPI(skin).CreatePrimvar(
             "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
         ).Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(rig.st, np.float32)))

@@ -23,6 +23,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 import lw_usd
 from lw_usd.errors import OutputError
+from lw_usd.face.colors import SKIN_COLOR
 from lw_usd.usd.arrays import to_vt
 from lw_usd.usd.schema import SCHEMA_VERSION
 from lw_usd.usd.stage_io import save_layer
@@ -147,8 +148,9 @@ def read_chunk_key(path: str | os.PathLike, *, head_prim: str = "/Head", skin: s
 
 def _author_topology(layer: Sdf.Layer, skin_spec: Sdf.PrimSpec,
                      topology: Mapping[str, np.ndarray]) -> None:
-    """The skin's faces, st, subdivision scheme and neutral points as defaults in ``layer``
-    (normals blocked: a mesh's samples carry their own, a cage has none)."""
+    """The skin's faces, st, display colours, subdivision scheme and neutral points as
+    defaults in ``layer`` (normals blocked: a mesh's samples carry their own, a cage has
+    none)."""
     for name, tname, value in (
         ("faceVertexCounts", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
         ("faceVertexIndices", Sdf.ValueTypeNames.IntArray, Vt.IntArray),
@@ -162,6 +164,13 @@ def _author_topology(layer: Sdf.Layer, skin_spec: Sdf.PrimSpec,
                                         Sdf.ValueTypeNames.TexCoord2fArray))
     st.default = Vt.Vec2fArray.FromNumpy(np.asarray(topology["st"], dtype=np.float32))
     st.SetInfo("interpolation", UsdGeom.Tokens.vertex)
+    colors = topology.get("displayColor")
+    col = layer.GetAttributeAtPath(_attr(skin_spec, "primvars:displayColor",
+                                         Sdf.ValueTypeNames.Color3fArray))
+    col.default = (Vt.Vec3fArray([SKIN_COLOR]) if colors is None
+                   else Vt.Vec3fArray.FromNumpy(np.asarray(colors, dtype=np.float32)))
+    col.SetInfo("interpolation", UsdGeom.Tokens.constant if colors is None
+                else UsdGeom.Tokens.vertex)
     nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
                                          Sdf.ValueTypeNames.Normal3fArray))
     nrm.default = Sdf.ValueBlock()
@@ -486,9 +495,9 @@ def display_color(mesh: UsdGeom.Mesh, n: int) -> np.ndarray:
         c = np.asarray(pv.ComputeFlattened(), dtype=np.float32)
         if pv.GetInterpolation() == UsdGeom.Tokens.vertex and len(c) == n:
             return c
-        if len(c):
+        if len(c) == 1:
             return c[0]
-    return np.array([0.8, 0.62, 0.52], np.float32)
+    return np.array(SKIN_COLOR, np.float32)    # per-vertex colours of another mesh: plain skin
 
 
 def read_shot_geometry(path_or_stage, frames: Sequence[float], *, head_prim: str | None = None

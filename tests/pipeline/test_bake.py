@@ -217,6 +217,9 @@ def test_cage_form_is_the_finest_net(small_shot_inputs, tmp_path):
     pts = mesh.GetPointsAttr().Get(3)
     assert len(pts) == 72 * 4 * 4     # 3 levels: (18*4) x (4*4)
     assert max(mesh.GetFaceVertexIndicesAttr().Get()) == len(pts) - 1
+    color = mesh.GetDisplayColorPrimvar()             # one per cage vertex, lips tinted
+    assert color.GetInterpolation() == "vertex" and len(color.Get()) == len(pts)
+    assert len({tuple(c) for c in color.Get()}) > 1
 
 
 def test_resume_recomputes_only_missing_or_damaged_chunks(small_shot_inputs, tmp_path, capsys):
@@ -464,6 +467,8 @@ def test_a_bake_at_another_density_authors_its_own_topology(small_shot_inputs, t
         assert len(mesh.GetPointsAttr().Get(2)) == n == idx.max() + 1
         assert len(mesh.GetNormalsAttr().Get(2)) == n and len(mesh.GetPointsAttr().Get()) == n
         assert len(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st").Get()) == n
+        color = mesh.GetDisplayColorPrimvar()          # the asset's has one per asset point
+        assert color.GetInterpolation() == "vertex" and len(color.Get()) == n
         assert mesh.GetSubdivisionSchemeAttr().Get() == "none"
         assert validate_stage(shot) == []
     # the validator sees a shot whose samples do not fit the topology it composes: 2 samples

@@ -11,6 +11,7 @@ from usd_fixtures import make_small_head
 
 import lw_usd
 from lw_usd.errors import FaceError, MissingPrim, OutputError, UsdError, WrongType
+from lw_usd.face.colors import SKIN_COLOR, skin_colors
 from lw_usd.face.model import Head
 from lw_usd.hbspline import evaluate_net, make_operators, make_tessellation, push_down
 from lw_usd.usd import define_head, find_heads, make_prim_name, read_head, write_head
@@ -100,6 +101,17 @@ def test_skin_is_the_neutral_tessellation(head_file, head):
     np.testing.assert_array_equal(ext, np.stack([p32.min(0), p32.max(0)]))
     assert set(mesh.GetPrim().GetAppliedSchemas()) == {"LwHierarchicalSplineAPI",
                                                         "LwLandmarksAPI"}
+    # per-vertex display colours from st: the lips tinted, the rest skin
+    color = mesh.GetDisplayColorPrimvar()
+    assert color.GetInterpolation() == UsdGeom.Tokens.vertex
+    c = np.array(color.Get())
+    np.testing.assert_array_equal(c, skin_colors(np.array(st.Get()), (18, 4)))
+    u, v = tess.uv[:, 0], tess.uv[:, 1]
+    lips = (v < 0.15) & ((u < 2.0) | (u > 16.0) | (np.abs(u - 9.0) < 2.0))  # off the corners
+    skin = (v > 1.0) & (v < 2.5)
+    assert lips.any() and skin.any()
+    np.testing.assert_allclose(c[skin], np.broadcast_to(SKIN_COLOR, c[skin].shape), atol=1e-6)
+    assert np.all(c[lips, 1] < SKIN_COLOR[1] - 0.15)            # redder: less green
 
 
 def test_muscles_are_guide_curves_on_the_surface(head_file, head):
