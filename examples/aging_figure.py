@@ -11,11 +11,10 @@ import numpy as np
 
 from lw_usd.face.aging import age_head
 from lw_usd.face.build import build_head
+from lw_usd.face.colors import skin_colors
 from lw_usd.hbspline import make_operators, make_tessellation, push_down
 from lw_usd.render import MeshDraw, bounds_of, contact_sheet, make_camera, render
 from lw_usd.render.image_io import write_image
-
-SKIN = (0.80, 0.62, 0.52)
 
 
 def head_draws(head) -> list[MeshDraw]:
@@ -25,7 +24,7 @@ def head_draws(head) -> list[MeshDraw]:
     net = push_down(make_operators(hs))[-1]
     pts, nrm = tess.points_and_normals(net)
     draws = [MeshDraw(pts, tess.face_vertex_indices, counts=tess.face_vertex_counts,
-                      normals=nrm, colors=SKIN, name="skin")]
+                      normals=nrm, colors=skin_colors(tess.st, hs.patch_dims), name="skin")]
     for part in head.parts:
         draws.append(MeshDraw(part.points, part.face_vertex_indices,
                               counts=part.face_vertex_counts, colors=part.colors,

@@ -19,21 +19,19 @@ import numpy as np
 
 from lw_usd.face.bones import pose_parts
 from lw_usd.face.build import build_head
+from lw_usd.face.colors import SKIN_COLOR, skin_colors
 from lw_usd.hbspline import make_operators, make_tessellation, push_down
 from lw_usd.muscles import make_muscle_rig
 from lw_usd.render import MeshDraw, bounds_of, camera, contact_sheet, make_camera, render
 from lw_usd.render.image_io import write_image
 
-SKIN = (0.86, 0.70, 0.60)
-MOUTH = (0.62, 0.26, 0.27)   # the throat and the mouth cavity
+SKIN = SKIN_COLOR
 SAMPLES = 24                 # tessellation samples per patch (finer than a bake's 16)
 
 
 def _colors(tess) -> np.ndarray:
-    """Skin, and mouth red inside (v from the throat to the inner lips)."""
-    v = tess.st[:, 1] * 4.0
-    inside = (v > 3.25) & (v < 3.8)
-    return np.where(inside[:, None], MOUTH, SKIN).astype(np.float32)
+    """The assets' skin colours: lips and mouth tinted (lw_usd.face.colors)."""
+    return skin_colors(tess.st, (18, 4))
 
 
 def _draws(head, net, tess, jaw=0.0, neck=None, parts=True) -> list[MeshDraw]:
