@@ -51,17 +51,12 @@ JAW_FORWARD = 0.9
 _JAW_ROWS = np.array([1.0, 1.0, 0.4, 0.0])  # lips, chin, under-chin (part), throat
 
 
-def _smooth(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def jaw_weight_field(u: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Jaw weight of the level-0 vertex at column parameter ``u`` and row ``j`` (0..3)."""
     du = np.abs(np.mod(np.asarray(u, dtype=np.float64) - 9.0 + 9.0, 18.0) - 9.0)
     # 1 for |u - 9| <= 1.5, 0 for >= 7.5: a wide blend, so the level-0 shear of the small
     # interior rings (throat, cavity) stays gentle and their frames do not flip under a pose
-    around = _smooth((7.5 - du) / 6.0)
+    around = shape.smoothstep((7.5 - du) / 6.0)
     return around * _JAW_ROWS[np.asarray(j)]
 
 

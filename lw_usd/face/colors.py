@@ -32,11 +32,6 @@ _MOUTH_FROM = (3.3, 3.5)  # v over which the inside turns from skin to mouth col
 _INNER_LIP_FROM = (3.8, 3.92)  # and from mouth to lip colour (the inner lips)
 
 
-def _smooth(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def skin_colors(st: np.ndarray, patch_dims: tuple[int, int]) -> np.ndarray | None:
     """Per-vertex display colours ``(n, 3)`` float32 of skin vertices at texture coordinates
     ``st`` (``(n, 2)``, the parameters over the patch counts, as the tessellation's ``st``),
@@ -50,10 +45,11 @@ def skin_colors(st: np.ndarray, patch_dims: tuple[int, int]) -> np.ndarray | Non
     upper = np.sin(nu) > 0.0
     border = np.where(upper, _UPPER_BORDER, _LOWER_BORDER) * np.sqrt(np.abs(np.sin(nu)))
     outer = v <= shape.V_RIM
-    lip = np.where(outer, 1.0 - _smooth((v - border) / _BORDER_SOFT + 0.5), 0.0)
-    mouth = np.where(outer, 0.0, _smooth((v - _MOUTH_FROM[0]) / (_MOUTH_FROM[1] - _MOUTH_FROM[0])))
-    inner_lip = np.where(outer, 0.0, _smooth((v - _INNER_LIP_FROM[0])
-                                              / (_INNER_LIP_FROM[1] - _INNER_LIP_FROM[0])))
+    ramp = shape.smoothstep
+    lip = np.where(outer, 1.0 - ramp((v - border) / _BORDER_SOFT + 0.5), 0.0)
+    mouth = np.where(outer, 0.0, ramp((v - _MOUTH_FROM[0]) / (_MOUTH_FROM[1] - _MOUTH_FROM[0])))
+    inner_lip = np.where(outer, 0.0, ramp((v - _INNER_LIP_FROM[0])
+                                          / (_INNER_LIP_FROM[1] - _INNER_LIP_FROM[0])))
     skin, lips, cavity = (np.asarray(c, np.float64) for c in (SKIN_COLOR, LIP_COLOR,
                                                                MOUTH_COLOR))
     inside = cavity + inner_lip[:, None] * (lips - cavity)

@@ -46,6 +46,7 @@ __all__ = [
     "sample_target_pair",
     "eye_region_weight",
     "target_grid",
+    "smoothstep",
 ]
 
 NU, NV = 18, 4
@@ -174,7 +175,7 @@ def _ray_ellipsoid(o: np.ndarray, d: np.ndarray, e: Ellipsoid) -> tuple[np.ndarr
     half = h2 / np.sqrt(np.abs(h2) + _SILHOUETTE**2)
     t_mid = -b / a
     # entries (used to carve cavities) leave a miss quickly, so they never carve behind it
-    t_in = t_mid - half * np.where(h2 < 0, 4.0, 1.0) + 100.0 * _smooth(-t_mid / 3.0)
+    t_in = t_mid - half * np.where(h2 < 0, 4.0, 1.0) + 100.0 * smoothstep(-t_mid / 3.0)
     return t_in, t_mid + half
 
 
@@ -236,7 +237,7 @@ def _directions(u: np.ndarray, mu: np.ndarray) -> np.ndarray:
     # near the mouth, fading to the plain map by mu = _LEVEL_REACH
     w0 = _A_W * np.cos(nu)
     bend = (zn * w0 / (w0 + zn)).imag
-    z = z - 1j * (bend * (1.0 - _smooth(mu / _LEVEL_REACH)))
+    z = z - 1j * (bend * (1.0 - smoothstep(mu / _LEVEL_REACH)))
     r2 = np.abs(z) ** 2
     big = r2 > 1e8
     zx, zy = z.real, z.imag
@@ -259,14 +260,15 @@ def _ray_neck(o: np.ndarray, d: np.ndarray) -> np.ndarray:
     t = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / np.maximum(a, 1e-12)
     # fade the cylinder out smoothly above the jaw (no cap, no seam)
     dn = d @ n
-    fade = 12.0 * _smooth((0.8 - dn) / 0.45) + 60.0 * _smooth((0.35 - dn) / 0.3)
+    fade = 12.0 * smoothstep((0.8 - dn) / 0.45) + 60.0 * smoothstep((0.35 - dn) / 0.3)
     return np.minimum(t, 60.0) - fade
 
 
 _V_NECK = 2.7
 
 
-def _smooth(x: np.ndarray) -> np.ndarray:
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """0 below 0, 1 above 1, ``3 x^2 - 2 x^3`` between (C1)."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
@@ -279,7 +281,7 @@ def _magnify(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         du = (np.mod(u - eu + 0.5 * NU, NU) - 0.5 * NU) / _MAG_SCALE[0]
         dv = (v - EYE_UV[1]) / _MAG_SCALE[1]
         rho = np.hypot(du, dv)
-        f = _MAG_MIN + (1.0 - _MAG_MIN) * _smooth(rho / _MAG_REACH)
+        f = _MAG_MIN + (1.0 - _MAG_MIN) * smoothstep(rho / _MAG_REACH)
         near = rho < _MAG_REACH
         u[near] = eu + du[near] * f[near] * _MAG_SCALE[0]
         v[near] = EYE_UV[1] + dv[near] * f[near] * _MAG_SCALE[1]
@@ -322,7 +324,7 @@ def _eyes(x: np.ndarray) -> np.ndarray:
         dirs = a[:, None] * m + b[:, None] * back
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         # the socket widens behind the eyeball (room for the fit, no contact with the eye)
-        out[ins] = c + dirs * (r_pocket + _SOCKET_WIDEN * _smooth(sfrac))[:, None]
+        out[ins] = c + dirs * (r_pocket + _SOCKET_WIDEN * smoothstep(sfrac))[:, None]
         x[near] = out
     return x
 
@@ -344,7 +346,7 @@ def _outer(u: np.ndarray, v: np.ndarray, neck: bool = True, detail: bool = True)
     # lips: push the contact strip inward along the ray
     nu = 0.5 * np.pi - 2.0 * np.pi * u / NU
     depth = 0.55 * (0.35 + 0.65 * np.sin(nu) ** 2)
-    push = depth * _smooth(1.0 - v / 0.14)
+    push = depth * smoothstep(1.0 - v / 0.14)
     x = o + (r - push)[:, None] * d
     if detail:
         x = _eyes(x)
@@ -357,7 +359,7 @@ def _outer(u: np.ndarray, v: np.ndarray, neck: bool = True, detail: bool = True)
         h_rim = (HEAD_CENTER[1] - NECK_BASE_Y) / -_NECK_AXIS[1]
         b = np.clip((v[low] - _V_NECK) / (V_RIM - _V_NECK), 0.0, 1.0)
         want = ha + (h_rim - ha) * b
-        x[low] += (_smooth(b / 0.3) * (want - h))[:, None] * _NECK_AXIS
+        x[low] += (smoothstep(b / 0.3) * (want - h))[:, None] * _NECK_AXIS
     return x
 
 
@@ -429,7 +431,7 @@ def _section(alpha: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cross-section offsets (along E1 = back/up, along E2 = +X), cm, at tube fraction s."""
     sa, ca = np.sin(alpha), np.cos(alpha)
     # throat: circle; cavity: squarish, palate above, tongue below
-    cav = _smooth((s - 0.55) / 0.2)
+    cav = smoothstep((s - 0.55) / 0.2)
     w = _THROAT_R + (_CAVITY_HALF_WIDTH - _THROAT_R) * cav
     top = _THROAT_R + (_PALATE_HEIGHT - _THROAT_R) * cav
     bot = _THROAT_R + (_FLOOR_DEPTH - _THROAT_R) * cav
@@ -437,7 +439,7 @@ def _section(alpha: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c2 = w * np.sign(sa) * np.abs(sa) ** ex
     cc = np.abs(ca) ** ex
     # the tongue rises behind the lower incisors, leaving room for them at the front
-    body = cav * (1.0 - _smooth((s - 0.7) / 0.12))
+    body = cav * (1.0 - smoothstep((s - 0.7) / 0.12))
     tongue = 1.0 - (1.0 - _TONGUE_TOP / _FLOOR_DEPTH) * body * np.abs(ca) ** 4
     c1 = np.where(ca >= 0, top * cc, -bot * cc * tongue)
     return c1, c2
@@ -451,13 +453,13 @@ _LIP_DEPTH = 1.9  # depth of the inner lips, contact line to cavity ring, cm
 def _tube(u: np.ndarray, s: np.ndarray, theta: np.ndarray, d_alpha: np.ndarray,
           z_end: float) -> np.ndarray:
     """Points of the throat/cavity tube at fraction ``s`` in [0, _S_LIP] of its axis."""
-    alpha = theta + d_alpha * (1.0 - _smooth((s - 0.3) / 0.3))
+    alpha = theta + d_alpha * (1.0 - smoothstep((s - 0.3) / 0.3))
     axis, phi = _axis(s / _S_LIP, z_end)
     e1 = np.stack([0 * phi, np.sin(phi), -np.cos(phi)], 1)
     e2 = np.array([1.0, 0.0, 0.0])
     c1, c2 = _section(alpha, s)
     tube = axis + c1[:, None] * e1 + c2[:, None] * e2
-    tube[:, 2] -= 0.1 * c2**2 * _smooth((s - 0.6) / 0.2)  # dental arch: sides curve back
+    tube[:, 2] -= 0.1 * c2**2 * smoothstep((s - 0.6) / 0.2)  # dental arch: sides curve back
     return tube
 
 
@@ -477,7 +479,7 @@ def _inner(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         lip = _outer(u[lips], np.zeros(int(lips.sum())), detail=False)
         ring = out[lips]
         q = (1.0 - s[lips]) / (1.0 - _S_LIP)
-        g = _smooth(q)
+        g = smoothstep(q)
         pts = lip.copy()
         pts[:, :2] += g[:, None] * (ring[:, :2] - lip[:, :2])
         pts[:, 2] += q * (ring[:, 2] - lip[:, 2])
@@ -486,7 +488,7 @@ def _inner(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     cut = v < _V_CUT
     if cut.any():
         t = (v[cut] - V_RIM) / (_V_CUT - V_RIM)
-        out[cut] = rim[cut] + _smooth(t)[:, None] * (out[cut] - rim[cut])
+        out[cut] = rim[cut] + smoothstep(t)[:, None] * (out[cut] - rim[cut])
         out[cut, 1] -= _BASE_DROP * np.sin(np.pi * t)
     return out
 
@@ -498,7 +500,7 @@ def eye_region_weight(uv: np.ndarray) -> np.ndarray:
     for eu in (EYE_UV[0], NU - EYE_UV[0]):
         du = (np.mod(uv[:, 0] - eu + 0.5 * NU, NU) - 0.5 * NU) / _MAG_SCALE[0]
         dv = (uv[:, 1] - EYE_UV[1]) / _MAG_SCALE[1]
-        out = np.maximum(out, 1.0 - _smooth((np.hypot(du, dv) - 1.0) / 1.0))
+        out = np.maximum(out, 1.0 - smoothstep((np.hypot(du, dv) - 1.0) / 1.0))
     return out
 
 

@@ -35,7 +35,7 @@ from lw_usd.usd.schema import (
 from lw_usd.usd.stage_io import make_stage, pin_stage, save_stage, tf_errors
 
 __all__ = ["write_head", "define_head", "define_skin", "define_muscle", "define_part",
-           "set_skin_colors",
+           "set_skin_colors", "skin_color_primvar",
            "SKIN_NAME", "MUSCLES_NAME", "SKIN_COLOR", "MUSCLE_COLOR",
            "MUSCLE_CURVE_SAMPLES", "MUSCLE_CURVE_WIDTH"]
 
@@ -166,16 +166,20 @@ def define_skin(stage: Usd.Stage, path: Sdf.Path, head: Head, *,
     return mesh
 
 
+def skin_color_primvar(colors: np.ndarray | None) -> tuple[Vt.Vec3fArray, str]:
+    """The skin's ``displayColor`` value and interpolation for per-vertex ``colors``
+    (:func:`lw_usd.face.colors.skin_colors`), or one skin colour when they are ``None``."""
+    if colors is None:
+        return Vt.Vec3fArray([SKIN_COLOR]), UsdGeom.Tokens.constant
+    return (Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors, dtype=np.float32)),
+            UsdGeom.Tokens.vertex)
+
 
 def set_skin_colors(mesh: UsdGeom.Mesh, st: np.ndarray, patch_dims) -> None:
     """The skin's ``displayColor``: per vertex from its texture coordinates ``st`` (lips and
-    mouth tinted, :func:`lw_usd.face.colors.skin_colors`), or one skin colour on a surface
-    that is not the Langwidere torus."""
-    colors = skin_colors(st, patch_dims)
-    pv = mesh.CreateDisplayColorPrimvar(
-        UsdGeom.Tokens.constant if colors is None else UsdGeom.Tokens.vertex)
-    pv.Set(Vt.Vec3fArray([SKIN_COLOR]) if colors is None
-           else Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors)))
+    mouth tinted), or one skin colour on a surface that is not the Langwidere torus."""
+    value, interpolation = skin_color_primvar(skin_colors(st, patch_dims))
+    mesh.CreateDisplayColorPrimvar(interpolation).Set(value)
 
 
 def define_muscle(stage: Usd.Stage, path: Sdf.Path, muscle: Muscle, *, head: Head,

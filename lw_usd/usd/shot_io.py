@@ -25,6 +25,7 @@ import lw_usd
 from lw_usd.errors import OutputError
 from lw_usd.face.colors import SKIN_COLOR
 from lw_usd.usd.arrays import to_vt
+from lw_usd.usd.head_write import skin_color_primvar
 from lw_usd.usd.schema import SCHEMA_VERSION
 from lw_usd.usd.stage_io import save_layer
 
@@ -164,13 +165,10 @@ def _author_topology(layer: Sdf.Layer, skin_spec: Sdf.PrimSpec,
                                         Sdf.ValueTypeNames.TexCoord2fArray))
     st.default = Vt.Vec2fArray.FromNumpy(np.asarray(topology["st"], dtype=np.float32))
     st.SetInfo("interpolation", UsdGeom.Tokens.vertex)
-    colors = topology.get("displayColor")
     col = layer.GetAttributeAtPath(_attr(skin_spec, "primvars:displayColor",
                                          Sdf.ValueTypeNames.Color3fArray))
-    col.default = (Vt.Vec3fArray([SKIN_COLOR]) if colors is None
-                   else Vt.Vec3fArray.FromNumpy(np.asarray(colors, dtype=np.float32)))
-    col.SetInfo("interpolation", UsdGeom.Tokens.constant if colors is None
-                else UsdGeom.Tokens.vertex)
+    col.default, interpolation = skin_color_primvar(topology.get("displayColor"))
+    col.SetInfo("interpolation", interpolation)
     nrm = layer.GetAttributeAtPath(_attr(skin_spec, UsdGeom.Tokens.normals,
                                          Sdf.ValueTypeNames.Normal3fArray))
     nrm.default = Sdf.ValueBlock()
